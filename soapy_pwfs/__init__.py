@@ -1,0 +1,16 @@
+"""soapy_pwfs: a polychromatic pyramid WFS read by an MKID array, in a closed AO loop.
+
+The public face (nothing else is promised): :class:`Pyramid`,
+:class:`PolychromaticPyramid`, :class:`MKIDDetector`, :class:`Simulation` and
+:func:`load_config`.
+"""
+
+__version__ = "0.1.0"
+
+from soapy_pwfs.config import load_config  # noqa: E402
+from soapy_pwfs.detectors.mkid import MKIDDetector  # noqa: E402
+from soapy_pwfs.loop import Simulation  # noqa: E402
+from soapy_pwfs.optics.polychromatic import PolychromaticPyramid  # noqa: E402
+from soapy_pwfs.optics.pyramid import Pyramid  # noqa: E402
+
+__all__ = ["MKIDDetector", "PolychromaticPyramid", "Pyramid", "Simulation", "load_config"]

@@ -1,0 +1,195 @@
+"""YAML -> validated, frozen :class:`SimulationConfig`; every error names its key."""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.errors import ConfigError
+
+
+def _type_hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _all_keys(cls: type, prefix: str = "") -> list[str]:
+    keys = []
+    hints = _type_hints(cls)
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}{f.name}"
+        keys.append(key)
+        if dataclasses.is_dataclass(hints[f.name]):
+            keys += _all_keys(hints[f.name], key + ".")
+    return keys
+
+
+def _suggest(name: str, cls: type, prefix: str) -> str:
+    local = [f.name for f in dataclasses.fields(cls)]
+    close = difflib.get_close_matches(name, local, n=1, cutoff=0.5)
+    if close:
+        return f"did you mean '{prefix}{close[0]}'?"
+    # The key may exist in another section, or carry another unit suffix.
+    everywhere = _all_keys(SimulationConfig)
+    leaves = {k.rsplit(".", 1)[-1]: k for k in everywhere}
+    close = difflib.get_close_matches(name, list(leaves), n=1, cutoff=0.6)
+    if close:
+        return f"did you mean '{leaves[close[0]]}'?"
+    stem = name.split("_")[0]
+    related = [f for f in local if f.split("_")[0] == stem]
+    if related:
+        return f"keys of this section starting with '{stem}': {', '.join(related)}"
+    return f"valid keys: {', '.join(local)}"
+
+
+def _describe(value: Any) -> str:
+    return f"{value!r} ({type(value).__name__})"
+
+
+def _check_bounds(key: str, value: Any, meta: Mapping[str, Any]) -> None:
+    unit = f" {meta['unit']}" if meta.get("unit") else ""
+    if "choices" in meta and value not in meta["choices"]:
+        close = difflib.get_close_matches(str(value), meta["choices"], n=1)
+        hint = f"; did you mean '{close[0]}'?" if close else ""
+        raise ConfigError(key, f"must be one of {list(meta['choices'])} (got {value!r}){hint}")
+    if isinstance(value, float) and math.isnan(value):
+        raise ConfigError(key, "must be a number (got NaN)")
+    for op, test, word in (
+        ("gt", lambda v, b: v > b, ">"),
+        ("ge", lambda v, b: v >= b, ">="),
+        ("lt", lambda v, b: v < b, "<"),
+        ("le", lambda v, b: v <= b, "<="),
+    ):
+        if op in meta and isinstance(value, (int, float)) and not test(value, meta[op]):
+            raise ConfigError(key, f"must be {word} {meta[op]}{unit} (got {value!r})")
+
+
+def _coerce(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        non_none = [a for a in args if a is not type(None)]
+        return _coerce(key, value, non_none[0], meta)
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(value, Mapping):
+            raise ConfigError(key, f"must be a mapping of keys (got {_describe(value)})")
+        return _build(hint, value, key + ".")
+    if origin is tuple:
+        item = args[0]
+        items = value if isinstance(value, (list, tuple)) else [value]
+        if dataclasses.is_dataclass(item) and not isinstance(value, (list, tuple)):
+            raise ConfigError(key, "must be a list of mappings")
+        if not items:
+            raise ConfigError(key, "must not be empty")
+        return tuple(_coerce(f"{key}[{i}]", v, item, meta) for i, v in enumerate(items))
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(key, f"must be true or false (got {_describe(value)})")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+            raise ConfigError(key, f"must be an integer (got {_describe(value)})")
+        value = int(value)
+    elif hint is float:
+        if isinstance(value, str) and value.strip().lower() in ("inf", "+inf", "infinity"):
+            value = math.inf
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            unit = meta.get("unit")
+            hint_unit = f" in {unit} (the unit is in the key name)" if unit else ""
+            raise ConfigError(key, f"must be a number{hint_unit} (got {_describe(value)})")
+        value = float(value)
+    elif hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(key, f"must be a string (got {_describe(value)})")
+    _check_bounds(key, value, meta)
+    return value
+
+
+def _build(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
+    hints = _type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for name in data:
+        if name not in fields:
+            raise ConfigError(f"{prefix}{name}", f"unknown key; {_suggest(str(name), cls, prefix)}")
+    kwargs = {}
+    for name, value in data.items():
+        f = fields[name]
+        kwargs[name] = _coerce(f"{prefix}{name}", value, hints[name], f.metadata)
+    return cls(**kwargs)
+
+
+def config_from_dict(data: Mapping[str, Any] | None) -> SimulationConfig:
+    """Build and validate a configuration from a nested mapping.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first offending key.
+    """
+    from soapy_pwfs.config.validate import validate
+
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError("", "the configuration must be a mapping of sections")
+    config = _build(SimulationConfig, data)
+    validate(config)
+    return config
+
+
+def load_config(path: str | Path, overrides: Mapping[str, Any] | None = None) -> SimulationConfig:
+    """Read a YAML configuration file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        YAML file.
+    overrides : mapping, optional
+        Dotted keys (``"loop.frames"``) replacing values of the file.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError("", f"configuration file {path} does not exist")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError("", f"{path} is not valid YAML: {exc}") from None
+    data = dict(data or {})
+    for dotted, value in (overrides or {}).items():
+        apply_override(data, dotted, value)
+    return config_from_dict(data)
+
+
+def apply_override(data: dict, dotted: str, value: Any) -> None:
+    """Set ``data[a][b] = value`` for ``dotted = "a.b"`` (creating sections)."""
+    parts = dotted.split(".")
+    node = data
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(dotted, f"'{part}' is not a section")
+    node[parts[-1]] = value
+
+
+def config_to_dict(config: Any) -> Any:
+    """Plain nested dict/list form of a configuration (YAML-safe; inf stays inf)."""
+    if dataclasses.is_dataclass(config):
+        return {f.name: config_to_dict(getattr(config, f.name)) for f in dataclasses.fields(config)}
+    if isinstance(config, tuple):
+        return [config_to_dict(v) for v in config]
+    return config
+
+
+def dump_config(config: SimulationConfig) -> str:
+    """YAML text of a resolved configuration (every key, defaults included)."""
+    return yaml.safe_dump(config_to_dict(config), sort_keys=False)

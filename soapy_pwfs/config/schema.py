@@ -1,0 +1,230 @@
+"""The configuration schema: frozen dataclasses whose keys carry their unit.
+
+Every field has metadata: ``doc`` (meaning), ``unit`` and optional bounds (``ge``,
+``gt``, ``le``, ``lt``) or ``choices``. ``docs/configuration.md`` is generated from
+these (``python -m soapy_pwfs.config.docs``) and a test keeps it in sync.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+
+def spec(default: Any, doc: str, unit: str = "", **bounds: Any) -> Any:
+    """A dataclass field with documentation, unit and validation bounds."""
+    meta = {"doc": doc, "unit": unit, **bounds}
+    if isinstance(default, (list, tuple)) and not isinstance(default, str):
+        value = tuple(default)
+        return field(default_factory=lambda: value, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def section(factory: Any, doc: str) -> Any:
+    """A nested section field."""
+    return field(default_factory=factory, metadata={"doc": doc, "unit": "", "section": True})
+
+
+@dataclass(frozen=True)
+class TelescopeConfig:
+    """Telescope aperture."""
+
+    diameter_m: float = spec(8.0, "Primary mirror diameter.", "m", gt=0)
+    central_obstruction: float = spec(
+        0.14, "Central obstruction diameter as a fraction of the diameter.", "", ge=0, lt=1
+    )
+
+
+@dataclass(frozen=True)
+class LayerConfig:
+    """One frozen-flow turbulent layer."""
+
+    fraction: float = spec(1.0, "Fraction of the total Cn2 in this layer (fractions sum to 1).",
+                           "", gt=0, le=1)
+    wind_speed_m_s: float = spec(10.0, "Wind speed.", "m/s", ge=0)
+    wind_direction_deg: float = spec(0.0, "Direction the screen moves to (0 = +x, 90 = +y).",
+                                     "deg")
+
+
+@dataclass(frozen=True)
+class AtmosphereConfig:
+    """Von Karman turbulence."""
+
+    r0_500nm_m: float = spec(0.12, "Fried parameter at 500 nm; scaled as lambda^(6/5).", "m", gt=0)
+    L0_m: float = spec(25.0, "Outer scale.", "m", gt=0)
+    layers: tuple[LayerConfig, ...] = spec((LayerConfig(),), "List of layers (fraction, wind).")
+
+
+@dataclass(frozen=True)
+class WFSConfig:
+    """Pyramid wavefront sensor: bands, sampling and modulation."""
+
+    wavelengths_nm: tuple[float, ...] = spec(
+        (1700.0,), "Centre of each sensing band, strictly increasing.", "nm", gt=0
+    )
+    bandwidths_nm: tuple[float, ...] | None = spec(
+        None, "Width of each band (photometry; bands must not overlap). null: 10% of centre.",
+        "nm", gt=0
+    )
+    modulation_arcsec: float = spec(
+        0.08, "Radius of the circular modulation on sky, shared by all bands.", "arcsec", ge=0
+    )
+    modulation_points: tuple[int, ...] | None = spec(
+        None, "Modulation points per band; null: spacing <= 1 lambda/D on the circle.", "", ge=1
+    )
+    detector_pupil_px: int = spec(40, "Detector pixels across each pupil image.", "px", ge=2)
+    pupil_separation_px: int = spec(4, "Gap between pupil images on the detector.", "px", ge=0)
+    oversampling: int = spec(
+        2, "Phase pixels per detector pixel (phase grid = detector_pupil_px * oversampling).",
+        "", ge=1
+    )
+    normalisation: str = spec(
+        "global", "Slope normalisation: global (mean 4-pupil flux) or local (per pixel).", "",
+        choices=("global", "local")
+    )
+    valid_threshold: float = spec(
+        0.5, "Minimum illuminated fraction of a detector pixel to use it.", "", gt=0, le=1
+    )
+    method: str = spec(
+        "shifted_mask", "Propagation: shifted_mask (fast) or direct (reference).", "",
+        choices=("shifted_mask", "direct")
+    )
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """WFS detector."""
+
+    type: str = spec("mkid", "mkid (energy-resolving photon counter) or ccd (one summed band).",
+                     "", choices=("mkid", "ccd"))
+    photon_noise: bool = spec(True, "Draw Poisson photon noise (false: noiseless frames).")
+    quantum_efficiency: tuple[float, ...] = spec(
+        (1.0,), "QE, one value for all bands or one per band.", "", gt=0, le=1
+    )
+    read_noise_e: float = spec(0.0, "CCD read noise per pixel (MKIDs have none).", "e-", ge=0)
+    resolving_power: float = spec(
+        math.inf, "MKID energy resolution R = E/dE at the reference wavelength (.inf: perfect).",
+        "", gt=0
+    )
+    reference_wavelength_nm: float = spec(1000.0, "Wavelength at which resolving_power holds.",
+                                          "nm", gt=0)
+    resolution_scaling: str = spec(
+        "constant_energy_width", "How R varies with wavelength.", "",
+        choices=("constant_energy_width", "constant_R", "fano")
+    )
+    dead_time_us: float = spec(0.0, "MKID non-paralyzable dead time (measured: ~10 us).",
+                               "us", ge=0)
+    pixel_yield: float = spec(1.0, "Fraction of working MKID pixels (typical 0.9).", "",
+                              gt=0, le=1)
+    hot_pixel_fraction: float = spec(0.0, "Fraction of alive pixels that are hot.", "",
+                                     ge=0, lt=1)
+    hot_pixel_rate_hz: float = spec(1e4, "False count rate of a hot pixel.", "Hz", ge=0)
+    dark_count_rate_hz: float = spec(0.0, "Dark count rate per pixel.", "Hz", ge=0)
+    map_seed: int = spec(0, "Seed of the static dead/hot pixel maps.", "", ge=0)
+
+
+@dataclass(frozen=True)
+class PhotometryConfig:
+    """Guide star flux."""
+
+    magnitude: float = spec(8.0, "Guide star magnitude.", "mag", ge=-30, le=35)
+    model: str = spec(
+        "equal", "equal: same flux in every band (the paper); stellar: zero-colour star; "
+        "blackbody: Planck spectrum at temperature_k.", "",
+        choices=("equal", "stellar", "blackbody")
+    )
+    reference_band: str = spec("V", "Standard band that sets the flux of the equal model.", "")
+    temperature_k: float | None = spec(None, "Blackbody temperature (blackbody model only).",
+                                       "K", gt=0)
+    throughput: float = spec(1.0, "Telescope + WFS optics transmission.", "", gt=0, le=1)
+    photons_per_frame: tuple[float, ...] | None = spec(
+        None, "Override: photons per frame per band (for flux sweeps); null: from magnitude.",
+        "photons", ge=0
+    )
+
+
+@dataclass(frozen=True)
+class DMConfig:
+    """Modal deformable mirror."""
+
+    n_modes: int = spec(500, "Controlled KL modes (piston excluded).", "", ge=1)
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """Reconstruction and temporal control."""
+
+    scheme: str = spec("combined", "single, summed, combined, weighted or mmse.", "",
+                       choices=("single", "summed", "combined", "weighted", "mmse"))
+    band: int = spec(0, "Band index used by the single scheme.", "", ge=0)
+    gain: float = spec(0.6, "Integrator gain.", "", ge=0, lt=2)
+    delay_frames: int = spec(1, "Frames from measurement to DM application.", "frames", ge=1)
+    leak: float = spec(0.0, "Integrator leak.", "", ge=0, lt=1)
+    svd_truncate_count: int = spec(
+        0, "Zero this many smallest singular values (the paper: 42; see model choices).", "",
+        ge=0
+    )
+    svd_rcond: float | None = spec(
+        None, "Also zero singular values below rcond * s_max.", "", ge=0, lt=1
+    )
+    pushpull_nm: float = spec(10.0, "Push-pull calibration amplitude per mode (RMS).", "nm",
+                              gt=0)
+
+
+@dataclass(frozen=True)
+class ScienceConfig:
+    """Science camera."""
+
+    wavelength_nm: float = spec(1650.0, "Imaging wavelength.", "nm", gt=0)
+    padding: int = spec(4, "PSF samples per lambda/D.", "", ge=2)
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Loop timing."""
+
+    frame_rate_hz: float = spec(1000.0, "WFS frame rate.", "Hz", gt=0)
+    frames: int = spec(1000, "Frames to simulate.", "frames", ge=1)
+    burn_in_frames: int = spec(100, "Frames excluded from the long-exposure Strehl.", "frames",
+                               ge=0)
+
+
+@dataclass(frozen=True)
+class NumericsConfig:
+    """Numerical settings."""
+
+    precision: str = spec("single", "FFT precision: single (complex64) or double.", "",
+                          choices=("single", "double"))
+    threads: int | None = spec(None, "FFT threads; null: all cores.", "", ge=1)
+    chunk_mib: float = spec(4.0, "FFT buffer per batched inverse transform.", "MiB", gt=0)
+    kernels: str = spec("numba", "Inner loops: numba or numpy.", "", choices=("numba", "numpy"))
+    cache: bool = spec(True, "Cache KL basis and interaction matrices on disk.")
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """What a run writes."""
+
+    save_modal_telemetry: bool = spec(
+        True, "Save true and measured modal coefficients per frame (optical gains).")
+    figures: bool = spec(True, "Write PNG figures.")
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """A whole simulation."""
+
+    name: str = spec("run", "Label used in output folder names.")
+    seed: int = spec(1, "Seed of every random draw (atmosphere, photon noise).", "", ge=0)
+    telescope: TelescopeConfig = section(TelescopeConfig, "Telescope aperture.")
+    atmosphere: AtmosphereConfig = section(AtmosphereConfig, "Turbulence.")
+    wfs: WFSConfig = section(WFSConfig, "Pyramid WFS.")
+    detector: DetectorConfig = section(DetectorConfig, "WFS detector.")
+    photometry: PhotometryConfig = section(PhotometryConfig, "Guide star.")
+    dm: DMConfig = section(DMConfig, "Deformable mirror.")
+    control: ControlConfig = section(ControlConfig, "Reconstructor and integrator.")
+    science: ScienceConfig = section(ScienceConfig, "Science camera.")
+    loop: LoopConfig = section(LoopConfig, "Loop timing.")
+    numerics: NumericsConfig = section(NumericsConfig, "Numerics.")
+    output: OutputConfig = section(OutputConfig, "Outputs.")

@@ -1,0 +1,150 @@
+"""Checks that span several keys, run before anything expensive is built."""
+
+from __future__ import annotations
+
+import math
+
+from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.errors import ConfigError, ParameterError
+
+#: Where a parameter name raised by a component lives in the YAML.
+PARAMETER_KEYS = {
+    "detector_pupil_px": "wfs.detector_pupil_px",
+    "oversampling": "wfs.oversampling",
+    "pupil_separation_px": "wfs.pupil_separation_px",
+    "detector_size_px": "wfs.pupil_separation_px",
+    "modulation_arcsec": "wfs.modulation_arcsec",
+    "n_modulation_points": "wfs.modulation_points",
+    "wavelengths_nm": "wfs.wavelengths_nm",
+    "central_obstruction": "telescope.central_obstruction",
+    "n_modes": "dm.n_modes",
+    "magnitude": "photometry.magnitude",
+    "svd_truncate_count": "control.svd_truncate_count",
+}
+
+
+def config_key(parameter: str) -> str:
+    """YAML key for a component parameter name."""
+    return PARAMETER_KEYS.get(parameter, parameter)
+
+
+def _per_band(key: str, values: tuple | None, n_bands: int) -> None:
+    if values is not None and len(values) not in (1, n_bands):
+        raise ConfigError(
+            key, f"needs 1 value or one per band ({n_bands} bands), got {len(values)}"
+        )
+
+
+def band_widths_nm(config: SimulationConfig) -> tuple[float, ...]:
+    """Band widths, defaulting to 10 % of each centre."""
+    waves = config.wfs.wavelengths_nm
+    widths = config.wfs.bandwidths_nm
+    if widths is None:
+        return tuple(0.1 * w for w in waves)
+    return widths if len(widths) == len(waves) else widths * len(waves)
+
+
+def validate(config: SimulationConfig) -> None:
+    """Raise :class:`ConfigError` for any inconsistent combination of keys."""
+    from soapy_pwfs.optics.geometry import ARCSEC_RAD, lambda_over_d_rad, make_geometry
+    from soapy_pwfs.optics.pyramid import FIELD_MARGIN_LAMBDA_OVER_D
+
+    wfs = config.wfs
+    waves = wfs.wavelengths_nm
+    n_bands = len(waves)
+    if any(b <= a for a, b in zip(waves, waves[1:], strict=False)):
+        raise ConfigError(
+            "wfs.wavelengths_nm",
+            f"bands must be strictly increasing with no repeats (got {list(waves)})",
+        )
+    _per_band("wfs.bandwidths_nm", wfs.bandwidths_nm, n_bands)
+    _per_band("wfs.modulation_points", wfs.modulation_points, n_bands)
+    _per_band("detector.quantum_efficiency", config.detector.quantum_efficiency, n_bands)
+    _per_band("photometry.photons_per_frame", config.photometry.photons_per_frame, n_bands)
+    widths = band_widths_nm(config)
+    for i in range(n_bands - 1):
+        upper = waves[i] + widths[i] / 2
+        lower = waves[i + 1] - widths[i + 1] / 2
+        if upper > lower:
+            raise ConfigError(
+                "wfs.bandwidths_nm",
+                f"bands {waves[i]:g} and {waves[i + 1]:g} nm overlap ({upper:g} > {lower:g} nm);"
+                " narrow them or move the centres apart",
+            )
+    for w, dw in zip(waves, widths, strict=True):
+        if dw >= 2 * w:
+            raise ConfigError("wfs.bandwidths_nm", f"width {dw:g} nm of band {w:g} nm reaches 0 nm")
+
+    try:
+        geometry = make_geometry(wfs.detector_pupil_px, wfs.oversampling, wfs.pupil_separation_px)
+    except ParameterError as exc:
+        raise ConfigError(config_key(exc.parameter), exc.reason) from None
+
+    diameter = config.telescope.diameter_m
+    limit = geometry.max_modulation_lambda_over_d(FIELD_MARGIN_LAMBDA_OVER_D)
+    for w in waves:
+        radius = wfs.modulation_arcsec * ARCSEC_RAD / lambda_over_d_rad(w, diameter)
+        if radius > limit:
+            max_arcsec = limit * lambda_over_d_rad(w, diameter) / ARCSEC_RAD
+            raise ConfigError(
+                "wfs.modulation_arcsec",
+                f"{wfs.modulation_arcsec:g} arcsec is {radius:.1f} lambda/D at {w:g} nm, "
+                f"beyond that band's focal field (radius {geometry.n_phase / 2:g} lambda/D "
+                f"less {FIELD_MARGIN_LAMBDA_OVER_D:g} margin); use <= {max_arcsec:.3f} arcsec "
+                "or raise wfs.oversampling",
+            )
+
+    fractions = [layer.fraction for layer in config.atmosphere.layers]
+    if abs(sum(fractions) - 1.0) > 1e-6:
+        raise ConfigError(
+            "atmosphere.layers",
+            f"layer fractions must sum to 1 (got {sum(fractions):.6g} from {fractions})",
+        )
+    if config.loop.burn_in_frames >= config.loop.frames:
+        raise ConfigError(
+            "loop.burn_in_frames",
+            f"must be smaller than loop.frames ({config.loop.frames}) "
+            f"(got {config.loop.burn_in_frames})",
+        )
+    control = config.control
+    if control.scheme == "single" and control.band >= n_bands:
+        raise ConfigError(
+            "control.band", f"must be < {n_bands} (number of bands) for the single scheme"
+        )
+    if control.svd_truncate_count >= config.dm.n_modes:
+        raise ConfigError(
+            "control.svd_truncate_count",
+            f"must be smaller than dm.n_modes ({config.dm.n_modes})",
+        )
+    if config.detector.type == "ccd" and control.scheme not in ("summed", "single"):
+        raise ConfigError(
+            "control.scheme",
+            f"a CCD cannot separate bands: use 'summed' (got {control.scheme!r} with "
+            "detector.type: ccd)",
+        )
+    if config.detector.type == "ccd" and control.scheme == "single" and n_bands > 1:
+        raise ConfigError(
+            "control.scheme",
+            "a CCD sees all bands summed: use 'summed' or a single wavelength in "
+            "wfs.wavelengths_nm",
+        )
+    if config.detector.type == "mkid" and config.detector.read_noise_e > 0:
+        raise ConfigError(
+            "detector.read_noise_e", "an MKID has no read noise: set 0 or detector.type: ccd"
+        )
+    photometry = config.photometry
+    if photometry.model == "blackbody" and photometry.temperature_k is None:
+        raise ConfigError("photometry.temperature_k", "is required by the blackbody model")
+    if photometry.model != "blackbody" and photometry.temperature_k is not None:
+        raise ConfigError(
+            "photometry.temperature_k", "is only used by the blackbody model: remove it"
+        )
+    if not math.isfinite(photometry.magnitude):
+        raise ConfigError("photometry.magnitude", "must be finite")
+    n_pupil = math.pi / 4 * geometry.n_phase**2 * (1 - config.telescope.central_obstruction**2)
+    if config.dm.n_modes >= 0.5 * n_pupil:
+        raise ConfigError(
+            "dm.n_modes",
+            f"{config.dm.n_modes} modes cannot be represented on ~{n_pupil:.0f} pupil pixels; "
+            "raise wfs.oversampling or lower dm.n_modes",
+        )

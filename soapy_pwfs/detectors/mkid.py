@@ -1,0 +1,671 @@
+"""MKID (microwave kinetic inductance detector) array model.
+
+An MKID pixel counts individual photons and measures the energy of each one with a
+limited resolving power R = E / dE, so a polychromatic image is split into spectral
+bands by the detector itself, with some leakage between neighbouring bands. There
+is no read noise; the dominant non-idealities are the energy resolution, the dead
+time after each detected photon, dead (unresonated) pixels, hot pixels and dark
+counts.
+
+Two models are offered:
+
+* a frame model (:meth:`MKIDDetector.expected_counts`, :meth:`MKIDDetector.detect`)
+  that works on mean photon numbers per frame and is what the AO loop uses;
+* a photon-stream model (:meth:`MKIDDetector.photon_list`) that draws every photon
+  with an arrival time and a measured wavelength, and applies the dead time exactly.
+
+Wavelengths are in nm, times in s (dead time in us at the constructor), rates in
+counts per second per pixel, counts in photons (detected events) per pixel per frame.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+from scipy.special import ndtr
+
+__all__ = [
+    "HC_EV_NM",
+    "PHOTON_DTYPE",
+    "MKIDDetector",
+    "band_confusion_matrix",
+    "dead_time_loss",
+    "default_band_edges",
+    "frame_from_photon_list",
+    "resolving_power_at",
+]
+
+#: Planck constant times speed of light, in eV nm (CODATA 2018, exact).
+HC_EV_NM = 1239.8419843320026
+
+#: FWHM / sigma for a Gaussian.
+_FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))
+
+ResolutionScaling = Literal["constant_energy_width", "constant_R", "fano"]
+_SCALING_EXPONENT: dict[str, float] = {
+    "constant_energy_width": 1.0,
+    "constant_R": 0.0,
+    "fano": 0.5,
+}
+
+#: Record layout returned by :meth:`MKIDDetector.photon_list`.
+PHOTON_DTYPE = np.dtype(
+    [
+        ("time_s", np.float64),
+        ("y", np.int32),
+        ("x", np.int32),
+        ("band", np.int32),
+        ("wavelength_nm", np.float64),
+    ]
+)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _check_positive_finite(value: float, name: str, hint: str = "") -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name} must be a finite number > 0 (got {value!r}){hint}")
+    return value
+
+
+def _check_non_negative_finite(value: float, name: str, hint: str = "") -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value >= 0.0):
+        raise ValueError(f"{name} must be a finite number >= 0 (got {value!r}){hint}")
+    return value
+
+
+def _check_band_wavelengths(band_wavelengths_nm: Sequence[float]) -> np.ndarray:
+    wl = np.asarray(band_wavelengths_nm, dtype=np.float64)
+    if wl.ndim != 1 or wl.size == 0:
+        raise ValueError(
+            "band_wavelengths_nm must be a non-empty 1-D sequence of band centre "
+            f"wavelengths in nm (got shape {wl.shape})"
+        )
+    if not np.all(np.isfinite(wl)) or np.any(wl <= 0.0):
+        raise ValueError(
+            f"band_wavelengths_nm must all be finite and > 0 nm (got {wl.tolist()})"
+        )
+    if np.any(np.diff(wl) <= 0.0):
+        raise ValueError(
+            "band_wavelengths_nm must be strictly ascending and distinct "
+            f"(got {wl.tolist()}); sort them from blue to red"
+        )
+    return wl
+
+
+def _check_resolving_power(resolving_power: float) -> float:
+    r0 = float(resolving_power)
+    if math.isnan(r0) or r0 <= 0.0:
+        raise ValueError(
+            f"resolving_power must be > 0 (got {r0!r}); use inf for perfect energy "
+            "resolution"
+        )
+    return r0
+
+
+def _check_scaling(resolution_scaling: str) -> float:
+    try:
+        return _SCALING_EXPONENT[resolution_scaling]
+    except KeyError:
+        raise ValueError(
+            f"resolution_scaling must be one of {sorted(_SCALING_EXPONENT)} "
+            f"(got {resolution_scaling!r})"
+        ) from None
+
+
+def _check_rng(rng: object, name: str = "rng") -> np.random.Generator:
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(
+            f"{name} must be a numpy.random.Generator (got {type(rng).__name__}); "
+            "create one with numpy.random.default_rng(seed)"
+        )
+    return rng
+
+
+def default_band_edges(band_wavelengths_nm: Sequence[float]) -> np.ndarray:
+    """Measured-band bin edges at the midpoints between adjacent band centres.
+
+    Parameters
+    ----------
+    band_wavelengths_nm : sequence of float
+        Band centre wavelengths [nm], strictly ascending, > 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n_bands + 1,)`` edges [nm]; the outer edges are 0 and +inf so that the
+        bins cover every measured energy.
+    """
+    wl = _check_band_wavelengths(band_wavelengths_nm)
+    mid = 0.5 * (wl[1:] + wl[:-1])
+    return np.concatenate(([0.0], mid, [np.inf]))
+
+
+def _check_band_edges(band_edges_nm: Sequence[float] | None, wl: np.ndarray) -> np.ndarray:
+    if band_edges_nm is None:
+        return default_band_edges(wl)
+    edges = np.asarray(band_edges_nm, dtype=np.float64)
+    if edges.shape != (wl.size + 1,):
+        raise ValueError(
+            f"band_edges_nm must have len(band_wavelengths_nm) + 1 = {wl.size + 1} "
+            f"entries (got shape {edges.shape})"
+        )
+    if np.any(np.isnan(edges)) or edges[0] < 0.0 or np.any(np.diff(edges) <= 0.0):
+        raise ValueError(
+            "band_edges_nm must be >= 0 nm and strictly ascending "
+            f"(got {edges.tolist()}); use 0 and inf as outer edges to cover all energies"
+        )
+    # Each band must be measured, at perfect resolution, in its own bin; otherwise
+    # the band index of the measured cube would not match the input band index.
+    if np.any(wl <= edges[:-1]) or np.any(wl >= edges[1:]):
+        raise ValueError(
+            "band_edges_nm must bracket each band centre strictly "
+            f"(edges {edges.tolist()}, centres {wl.tolist()}); put edge i below "
+            "centre i and edge i+1 above it"
+        )
+    return edges
+
+
+def resolving_power_at(
+    wavelength_nm: float | np.ndarray,
+    resolving_power: float,
+    reference_wavelength_nm: float = 1000.0,
+    resolution_scaling: ResolutionScaling = "constant_energy_width",
+) -> np.ndarray:
+    """Energy resolving power R = E / dE(FWHM) at the given wavelengths.
+
+    Parameters
+    ----------
+    wavelength_nm : float or numpy.ndarray
+        Wavelengths [nm], > 0.
+    resolving_power : float
+        R0, the resolving power at ``reference_wavelength_nm`` [dimensionless], > 0;
+        ``inf`` for perfect energy resolution.
+    reference_wavelength_nm : float
+        Wavelength at which R = R0 [nm].
+    resolution_scaling : {"constant_energy_width", "constant_R", "fano"}
+        ``constant_energy_width``: R = R0 lambda_ref / lambda (the FWHM in energy is
+        the same at every wavelength, the Mazin-lab convention);
+        ``constant_R``: R = R0;
+        ``fano``: R = R0 (lambda_ref / lambda)**0.5 (Fano-limited, R ~ sqrt(E)).
+
+    Returns
+    -------
+    numpy.ndarray
+        R at each wavelength [dimensionless], same shape as ``wavelength_nm``.
+    """
+    r0 = _check_resolving_power(resolving_power)
+    lam_ref = _check_positive_finite(reference_wavelength_nm, "reference_wavelength_nm")
+    exponent = _check_scaling(resolution_scaling)
+    lam = np.asarray(wavelength_nm, dtype=np.float64)
+    if np.any(~(lam > 0.0)):
+        raise ValueError(f"wavelength_nm must be > 0 nm (got {lam.tolist()})")
+    return r0 * (lam_ref / lam) ** exponent
+
+
+def band_confusion_matrix(
+    band_wavelengths_nm: Sequence[float],
+    band_edges_nm: Sequence[float] | None = None,
+    resolving_power: float = math.inf,
+    reference_wavelength_nm: float = 1000.0,
+    resolution_scaling: ResolutionScaling = "constant_energy_width",
+) -> np.ndarray:
+    """Probability that a photon of one band is measured in each band bin.
+
+    A photon of true energy E (the centre of its band) is measured with a Gaussian
+    energy error of FWHM E / R(lambda), and is assigned to the bin whose wavelength
+    range contains hc / E_measured.
+
+    Parameters
+    ----------
+    band_wavelengths_nm : sequence of float
+        Band centre wavelengths [nm], strictly ascending, > 0.
+    band_edges_nm : sequence of float or None
+        ``n_bands + 1`` measured-bin edges [nm], ascending. Default: midpoints between
+        centres, outer edges 0 and +inf. Photons measured outside finite outer edges
+        are rejected, so their rows then sum to less than 1.
+    resolving_power : float
+        R0 at ``reference_wavelength_nm`` [dimensionless]; ``inf`` gives the identity.
+    reference_wavelength_nm : float
+        Wavelength at which R = R0 [nm].
+    resolution_scaling : {"constant_energy_width", "constant_R", "fano"}
+        Wavelength dependence of R, see :func:`resolving_power_at`.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n_true_band, n_measured_band)`` matrix C, C[i, j] = P(measured in j | band i).
+    """
+    wl = _check_band_wavelengths(band_wavelengths_nm)
+    edges = _check_band_edges(band_edges_nm, wl)
+    r = resolving_power_at(wl, resolving_power, reference_wavelength_nm, resolution_scaling)
+    nb = wl.size
+    if math.isinf(float(resolving_power)):
+        # Edges strictly bracket the centres, so each band lands in its own bin.
+        return np.eye(nb)
+
+    with np.errstate(divide="ignore"):
+        e_edges = HC_EV_NM / edges  # descending; lambda = 0 -> +inf energy
+    if math.isinf(edges[-1]):
+        # The reddest bin takes every measured energy below its upper edge,
+        # including the unphysical E <= 0 tail of the Gaussian, so rows sum to 1.
+        e_edges[-1] = -np.inf
+    e_true = HC_EV_NM / wl
+    sigma = e_true / (r * _FWHM_PER_SIGMA)
+    z = (e_edges[None, :] - e_true[:, None]) / sigma[:, None]
+    cdf = ndtr(z)
+    # Bin j spans energies (e_edges[j+1], e_edges[j]].
+    return cdf[:, :-1] - cdf[:, 1:]
+
+
+def dead_time_loss(rate_hz: float | np.ndarray, dead_time_s: float) -> np.ndarray:
+    """Detected rate of a non-paralyzable counter, m = n / (1 + n tau).
+
+    Parameters
+    ----------
+    rate_hz : float or numpy.ndarray
+        True incident event rate n [counts / s], >= 0.
+    dead_time_s : float
+        Dead time tau after each detected event [s], >= 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        Detected rate m [counts / s], same shape as ``rate_hz``.
+    """
+    tau = _check_non_negative_finite(dead_time_s, "dead_time_s")
+    n = np.asarray(rate_hz, dtype=np.float64)
+    if np.any(~(n >= 0.0)):
+        raise ValueError("rate_hz must be >= 0 counts/s everywhere")
+    return n / (1.0 + n * tau)
+
+
+def frame_from_photon_list(
+    photon_list: np.ndarray, shape: tuple[int, int], n_bands: int
+) -> np.ndarray:
+    """Histogram a photon list back into a ``(band, y, x)`` count cube.
+
+    Parameters
+    ----------
+    photon_list : numpy.ndarray
+        Structured array with at least the fields ``y``, ``x`` and ``band``
+        (see :data:`PHOTON_DTYPE`).
+    shape : tuple of int
+        Detector shape ``(ny, nx)`` [pixels].
+    n_bands : int
+        Number of measured bands.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n_bands, ny, nx)`` float64 counts per pixel.
+    """
+    ny, nx = (int(s) for s in shape)
+    y = np.asarray(photon_list["y"], dtype=np.int64)
+    x = np.asarray(photon_list["x"], dtype=np.int64)
+    b = np.asarray(photon_list["band"], dtype=np.int64)
+    if y.size and (
+        y.min() < 0 or y.max() >= ny or x.min() < 0 or x.max() >= nx
+        or b.min() < 0 or b.max() >= n_bands
+    ):
+        raise ValueError(
+            f"photon_list has coordinates outside shape={shape}, n_bands={n_bands}; "
+            "pass the shape and band count of the detector that produced it"
+        )
+    flat = (b * ny + y) * nx + x
+    counts = np.bincount(flat, minlength=n_bands * ny * nx)
+    return counts.reshape(n_bands, ny, nx).astype(np.float64)
+
+
+# --------------------------------------------------------------------------- detector
+
+
+class MKIDDetector:
+    """Photon-counting, energy-resolving MKID array.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        ``(ny, nx)`` pixels.
+    band_wavelengths_nm : sequence of float
+        Centre wavelengths of the simulated bands [nm], strictly ascending, > 0.
+        The detector outputs one measured band per input band.
+    frame_time_s : float
+        Integration time of one frame [s], > 0.
+    resolving_power : float
+        R0 = E / dE(FWHM) at ``reference_wavelength_nm`` [dimensionless], > 0;
+        ``inf`` (default) for perfect band separation.
+    reference_wavelength_nm : float
+        Wavelength at which R = R0 [nm].
+    resolution_scaling : {"constant_energy_width", "constant_R", "fano"}
+        Wavelength dependence of R, see :func:`resolving_power_at`.
+    band_edges_nm : sequence of float or None
+        ``n_bands + 1`` measured-bin edges [nm], ascending, bracketing each centre.
+        Default: midpoints, outer edges 0 and +inf.
+    dead_time_us : float
+        Non-paralyzable dead time after each detected photon [us], >= 0.
+    pixel_yield : float
+        Probability that a pixel works, in (0, 1].
+    quantum_efficiency : float or sequence of float
+        Detection probability per band (scalar or one per band), in [0, 1].
+    hot_pixel_fraction : float
+        Probability that a working pixel is hot, in [0, 1].
+    hot_pixel_rate_hz : float
+        Extra false-count rate on a hot pixel [counts / s], spread equally over bands.
+    dark_count_rate_hz : float
+        False-count rate on every working pixel [counts / s], spread equally over bands.
+    rng : numpy.random.Generator or None
+        Draws the static dead and hot pixel maps at construction
+        (default ``numpy.random.default_rng(0)``, so maps are reproducible).
+
+    Attributes
+    ----------
+    alive_mask : numpy.ndarray
+        ``(ny, nx)`` bool, False for dead pixels.
+    hot_mask : numpy.ndarray
+        ``(ny, nx)`` bool, True for hot pixels (always alive).
+    confusion_matrix : numpy.ndarray
+        ``(n_true_band, n_measured_band)``, see :func:`band_confusion_matrix`.
+    resolving_power_per_band : numpy.ndarray
+        R at each band centre [dimensionless].
+    band_edges_nm : numpy.ndarray
+        Measured-bin edges [nm].
+    n_output_bands : int
+        Number of bands in the detected cube (= number of input bands).
+
+    Notes
+    -----
+    In the frame model the dead time is a mean rate loss, m = n / (1 + n tau), with n
+    the total rate of registered photons in the pixel (every photon that reaches the
+    pixel and passes the QE makes it blind, whichever bin its measured energy falls
+    in). Dark and hot-pixel counts are added after the loss and do not cause dead
+    time. :meth:`detect` draws Poisson counts around these means, which is exact
+    for the band reassignment (Poisson splitting) but ignores the sub-Poisson
+    variance that dead time gives real counts; :meth:`photon_list` is exact.
+    """
+
+    def __init__(
+        self,
+        shape: tuple[int, int],
+        band_wavelengths_nm: Sequence[float],
+        frame_time_s: float,
+        *,
+        resolving_power: float = math.inf,
+        reference_wavelength_nm: float = 1000.0,
+        resolution_scaling: ResolutionScaling = "constant_energy_width",
+        band_edges_nm: Sequence[float] | None = None,
+        dead_time_us: float = 10.0,
+        pixel_yield: float = 1.0,
+        quantum_efficiency: float | Sequence[float] = 1.0,
+        hot_pixel_fraction: float = 0.0,
+        hot_pixel_rate_hz: float = 1e4,
+        dark_count_rate_hz: float = 0.0,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        if len(shape) != 2 or any(int(s) != s or int(s) < 1 for s in shape):
+            raise ValueError(f"shape must be two positive integers (ny, nx) (got {shape!r})")
+        self.shape: tuple[int, int] = (int(shape[0]), int(shape[1]))
+        self.band_wavelengths_nm = _check_band_wavelengths(band_wavelengths_nm)
+        nb = self.band_wavelengths_nm.size
+        self.n_output_bands: int = nb
+        self.frame_time_s = _check_positive_finite(frame_time_s, "frame_time_s")
+        self.resolving_power = _check_resolving_power(resolving_power)
+        self.reference_wavelength_nm = _check_positive_finite(
+            reference_wavelength_nm, "reference_wavelength_nm"
+        )
+        _check_scaling(resolution_scaling)
+        self.resolution_scaling = resolution_scaling
+        self.band_edges_nm = _check_band_edges(band_edges_nm, self.band_wavelengths_nm)
+        self.dead_time_s = (
+            _check_non_negative_finite(dead_time_us, "dead_time_us", "; use 0 for no dead time")
+            * 1e-6
+        )
+
+        pixel_yield = float(pixel_yield)
+        if not (0.0 < pixel_yield <= 1.0):
+            raise ValueError(
+                f"pixel_yield must be in (0, 1] (got {pixel_yield!r}); it is the fraction "
+                "of working pixels, use 1 for a perfect array"
+            )
+        self.pixel_yield = pixel_yield
+
+        qe = np.asarray(quantum_efficiency, dtype=np.float64)
+        if qe.ndim == 0:
+            qe = np.full(nb, float(qe))
+        if qe.shape != (nb,):
+            raise ValueError(
+                f"quantum_efficiency must be a scalar or have one value per band ({nb}) "
+                f"(got shape {qe.shape})"
+            )
+        if np.any(~((qe >= 0.0) & (qe <= 1.0))):
+            raise ValueError(
+                f"quantum_efficiency must be in [0, 1] (got {qe.tolist()}); it is a "
+                "detection probability, not a percentage"
+            )
+        self.quantum_efficiency = qe
+
+        hot_pixel_fraction = float(hot_pixel_fraction)
+        if not (0.0 <= hot_pixel_fraction <= 1.0):
+            raise ValueError(
+                f"hot_pixel_fraction must be in [0, 1] (got {hot_pixel_fraction!r})"
+            )
+        self.hot_pixel_fraction = hot_pixel_fraction
+        self.hot_pixel_rate_hz = _check_non_negative_finite(hot_pixel_rate_hz, "hot_pixel_rate_hz")
+        self.dark_count_rate_hz = _check_non_negative_finite(
+            dark_count_rate_hz, "dark_count_rate_hz"
+        )
+
+        map_rng = np.random.default_rng(0) if rng is None else _check_rng(rng)
+        self.alive_mask: np.ndarray = map_rng.random(self.shape) < pixel_yield
+        self.hot_mask: np.ndarray = (map_rng.random(self.shape) < hot_pixel_fraction) & (
+            self.alive_mask
+        )
+
+        self.resolving_power_per_band = resolving_power_at(
+            self.band_wavelengths_nm,
+            self.resolving_power,
+            self.reference_wavelength_nm,
+            resolution_scaling,
+        )
+        self.confusion_matrix: np.ndarray = band_confusion_matrix(
+            self.band_wavelengths_nm,
+            self.band_edges_nm,
+            self.resolving_power,
+            self.reference_wavelength_nm,
+            resolution_scaling,
+        )
+
+    # ------------------------------------------------------------------ frame model
+
+    def _check_photons(self, photons: np.ndarray) -> np.ndarray:
+        p = np.asarray(photons, dtype=np.float64)
+        expected = (self.n_output_bands, *self.shape)
+        if p.shape != expected:
+            raise ValueError(f"photons must have shape (band, y, x) = {expected} (got {p.shape})")
+        if not np.all(np.isfinite(p)) or np.any(p < 0.0):
+            raise ValueError("photons must be finite and >= 0 (mean photons per pixel per frame)")
+        return p
+
+    def _false_counts_per_band(self) -> np.ndarray:
+        """Mean dark + hot counts per pixel per band per frame, ``(y, x)``."""
+        rate = self.dark_count_rate_hz + self.hot_pixel_rate_hz * self.hot_mask
+        return rate * self.frame_time_s / self.n_output_bands * self.alive_mask
+
+    def expected_counts(self, photons: np.ndarray) -> np.ndarray:
+        """Mean detected counts per frame (noiseless).
+
+        Parameters
+        ----------
+        photons : numpy.ndarray
+            ``(band, y, x)`` mean photons arriving per pixel per frame.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(band, y, x)`` mean detected counts per pixel per frame, band = measured
+            band.
+        """
+        p = self._check_photons(photons)
+        registered = self.quantum_efficiency[:, None, None] * p
+        measured = np.tensordot(self.confusion_matrix, registered, axes=([0], [0]))
+        if self.dead_time_s > 0.0:
+            rate = registered.sum(axis=0) / self.frame_time_s
+            measured = measured / (1.0 + rate * self.dead_time_s)
+        measured = measured + self._false_counts_per_band()
+        return measured * self.alive_mask
+
+    def detect(self, photons: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One Poisson frame of detected counts.
+
+        Parameters
+        ----------
+        photons : numpy.ndarray
+            ``(band, y, x)`` mean photons arriving per pixel per frame.
+        rng : numpy.random.Generator
+            Source of the photon noise.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(band, y, x)`` integer counts stored as float64; no read noise.
+        """
+        rng = _check_rng(rng)
+        return rng.poisson(self.expected_counts(photons)).astype(np.float64)
+
+    # ---------------------------------------------------------------- photon stream
+
+    def photon_list(
+        self, photons: np.ndarray, rng: np.random.Generator, t0_s: float = 0.0
+    ) -> np.ndarray:
+        """Draw the detected photon events of one frame.
+
+        Parameters
+        ----------
+        photons : numpy.ndarray
+            ``(band, y, x)`` mean photons arriving per pixel per frame.
+        rng : numpy.random.Generator
+            Source of all randomness (counts, times, energy errors).
+        t0_s : float
+            Start time of the frame [s]; arrival times are uniform in
+            ``[t0_s, t0_s + frame_time_s)``.
+
+        Returns
+        -------
+        numpy.ndarray
+            Structured array of :data:`PHOTON_DTYPE`, sorted by time: ``time_s`` [s],
+            ``y``, ``x`` [pixel], ``band`` (measured band index) and
+            ``wavelength_nm`` (measured wavelength [nm]; ``inf`` for a measured
+            energy <= 0). Dark and hot-pixel events get a uniformly random band and
+            that band's centre wavelength.
+
+        Notes
+        -----
+        Each pixel starts the frame live; dead time is applied exactly (a photon
+        arriving less than tau after the last detected photon of the same pixel is
+        lost) to the photons only, matching the frame model. Photons measured
+        outside finite outer band edges are rejected after causing dead time.
+        """
+        rng = _check_rng(rng)
+        p = self._check_photons(photons)
+        t0 = float(t0_s)
+        if not math.isfinite(t0):
+            raise ValueError(f"t0_s must be finite (got {t0_s!r})")
+        nb = self.n_output_bands
+        ny, nx = self.shape
+        npix = ny * nx
+
+        mean = self.quantum_efficiency[:, None, None] * p * self.alive_mask
+        n_per = rng.poisson(mean).ravel()
+        idx = np.repeat(np.arange(n_per.size), n_per)
+        true_band = idx // npix
+        pix = idx % npix
+        t_local = rng.random(idx.size) * self.frame_time_s
+
+        if self.dead_time_s > 0.0 and idx.size:
+            keep = _non_paralyzable_keep(pix, t_local, self.dead_time_s, self.frame_time_s)
+            true_band, pix, t_local = true_band[keep], pix[keep], t_local[keep]
+
+        wl_meas, band_meas = self._measure_wavelength(true_band, rng)
+        ok = band_meas >= 0
+        true_band, pix, t_local = true_band[ok], pix[ok], t_local[ok]
+        wl_meas, band_meas = wl_meas[ok], band_meas[ok]
+
+        false_mean = (self._false_counts_per_band() * nb).ravel()
+        if np.any(false_mean > 0.0):
+            n_false = rng.poisson(false_mean)
+            f_pix = np.repeat(np.arange(npix), n_false)
+            f_band = rng.integers(0, nb, size=f_pix.size)
+            f_t = rng.random(f_pix.size) * self.frame_time_s
+            pix = np.concatenate((pix, f_pix))
+            t_local = np.concatenate((t_local, f_t))
+            band_meas = np.concatenate((band_meas, f_band))
+            wl_meas = np.concatenate((wl_meas, self.band_wavelengths_nm[f_band]))
+
+        order = np.argsort(t_local, kind="stable")
+        out = np.empty(order.size, dtype=PHOTON_DTYPE)
+        out["time_s"] = t0 + t_local[order]
+        out["y"] = pix[order] // nx
+        out["x"] = pix[order] % nx
+        out["band"] = band_meas[order]
+        out["wavelength_nm"] = wl_meas[order]
+        return out
+
+    def _measure_wavelength(
+        self, true_band: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Measured wavelength [nm] and bin index (-1 if outside all bins)."""
+        wl_true = self.band_wavelengths_nm[true_band]
+        if math.isinf(self.resolving_power):
+            return wl_true, true_band.astype(np.int64)
+        e_true = HC_EV_NM / wl_true
+        sigma = e_true / (self.resolving_power_per_band[true_band] * _FWHM_PER_SIGMA)
+        e_meas = e_true + sigma * rng.standard_normal(true_band.size)
+        with np.errstate(divide="ignore"):
+            wl_meas = np.where(e_meas > 0.0, HC_EV_NM / np.maximum(e_meas, 0.0), np.inf)
+        edges = self.band_edges_nm
+        band = np.searchsorted(edges, wl_meas, side="right") - 1
+        nb = self.n_output_bands
+        if math.isinf(edges[-1]):
+            band = np.where(np.isinf(wl_meas), nb - 1, band)
+        band = np.where((band >= 0) & (band < nb), band, -1)
+        return wl_meas, band
+
+
+def _non_paralyzable_keep(
+    pix: np.ndarray, t: np.ndarray, tau: float, span: float
+) -> np.ndarray:
+    """Mask of events surviving a non-paralyzable dead time, per pixel.
+
+    Every pixel's first event is detected; each detected event's successor is the
+    first event of the same pixel at least ``tau`` later. Following these links
+    from all pixels at once needs at most ``span / tau + 1`` vectorised steps,
+    however high the incident rate.
+    """
+    # One sortable key per event; pixels are separated by more than tau so a
+    # search for "t + tau" never lands inside the next pixel's events.
+    stride = span + 2.0 * tau
+    key = pix.astype(np.float64) * stride + t
+    order = np.argsort(key, kind="stable")
+    key_s = key[order]
+    pix_s = pix[order]
+    nxt = np.searchsorted(key_s, key_s + tau, side="left")
+    in_range = nxt < key_s.size
+    same_pix = np.zeros(key_s.size, dtype=bool)
+    same_pix[in_range] = pix_s[nxt[in_range]] == pix_s[in_range]
+    nxt = np.where(same_pix, nxt, -1)
+
+    keep_s = np.zeros(key_s.size, dtype=bool)
+    frontier = np.flatnonzero(np.r_[True, pix_s[1:] != pix_s[:-1]])
+    while frontier.size:
+        keep_s[frontier] = True
+        frontier = nxt[frontier]
+        frontier = frontier[frontier >= 0]
+    keep = np.empty_like(keep_s)
+    keep[order] = keep_s
+    return keep

@@ -1,0 +1,140 @@
+"""The closed loop: atmosphere -> DM -> WFS -> reconstructor -> integrator -> science.
+
+One frame ``k``:
+
+1. the atmosphere advances and gives its OPD (nm);
+2. the residual is the atmosphere minus the DM shape applied at frame ``k``;
+3. the science camera records the residual (Strehl at 1.65 um);
+4. the sensor detects the residual and returns slopes;
+5. the control matrix gives a modal estimate (nm RMS); the integrator schedules it
+   for frame ``k + delay_frames``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from soapy_pwfs.build import Components, build
+from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.control.integrator import Integrator
+
+FrameCallback = Callable[[int, int, float], None]
+
+
+@dataclass
+class LoopResult:
+    """Telemetry and summary of a closed-loop run."""
+
+    strehl: np.ndarray
+    residual_rms_nm: np.ndarray
+    long_exposure_strehl: float
+    long_exposure_psf: np.ndarray
+    true_modes_nm: np.ndarray | None
+    measured_modes_nm: np.ndarray | None
+    seconds_per_frame: float
+    last_frames: np.ndarray
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    def summary(self, burn_in: int) -> dict:
+        """Scalars for summary.json."""
+        after = slice(burn_in, None)
+        rms = self.residual_rms_nm[after]
+        return {
+            "long_exposure_strehl": self.long_exposure_strehl,
+            "mean_instantaneous_strehl": float(np.mean(self.strehl[after])),
+            "residual_rms_nm_mean": float(np.mean(rms)),
+            "residual_rms_nm_last100": float(np.mean(self.residual_rms_nm[-100:])),
+            "seconds_per_frame": self.seconds_per_frame,
+        }
+
+
+class Simulation:
+    """A closed-loop AO simulation built from a configuration.
+
+    Parameters
+    ----------
+    config : SimulationConfig
+    components : Components, optional
+        Pre-built components (from :func:`soapy_pwfs.build.build`), e.g. to share a
+        calibration between runs that differ only in seed.
+    progress : callable, optional
+        Called as ``progress(done, total)`` while calibrating.
+    """
+
+    def __init__(
+        self,
+        config: SimulationConfig,
+        components: Components | None = None,
+        progress: Callable[[int, int], None] | None = None,
+        cache_dir: Path | None = None,
+    ) -> None:
+        self.config = config
+        self.components = components or build(config, progress=progress, cache_dir=cache_dir)
+
+    def run(
+        self,
+        frames: int | None = None,
+        seed: int | None = None,
+        on_frame: FrameCallback | None = None,
+    ) -> LoopResult:
+        """Run the closed loop.
+
+        Parameters
+        ----------
+        frames : int, optional
+            Default ``config.loop.frames``.
+        seed : int, optional
+            Photon-noise seed; default ``config.seed``. The atmosphere's seed is fixed
+            at build time from ``config.seed``.
+        on_frame : callable, optional
+            ``on_frame(k, frames, strehl)`` after each frame (progress bars).
+        """
+        c = self.components
+        cfg = self.config
+        n_frames = int(frames if frames is not None else cfg.loop.frames)
+        rng = np.random.default_rng([cfg.seed if seed is None else seed, 2])
+        integrator = Integrator(c.dm.n_modes, cfg.control.gain, cfg.control.delay_frames,
+                                cfg.control.leak)
+        c.science.reset()
+        keep_modes = cfg.output.save_modal_telemetry
+        true_modes = np.zeros((n_frames, c.dm.n_modes), np.float32) if keep_modes else None
+        measured = np.zeros((n_frames, c.dm.n_modes), np.float32) if keep_modes else None
+        cm = c.control.matrix
+        commands = integrator.commands
+        frames_out = None
+        start = time.perf_counter()
+        for k in range(n_frames):
+            if k:
+                c.atmosphere.step()
+            residual = c.atmosphere.opd_nm() - c.dm.opd_nm(commands)
+            strehl = c.science.record(residual)
+            frames_out, slopes = c.sensor.measure(residual, rng)
+            estimate = cm @ slopes
+            if keep_modes:
+                true_modes[k] = c.dm.project(residual)
+                measured[k] = estimate
+            commands = integrator.step(estimate)
+            if on_frame is not None:
+                on_frame(k, n_frames, strehl)
+        elapsed = time.perf_counter() - start
+        return LoopResult(
+            strehl=np.array(c.science.strehl_history),
+            residual_rms_nm=np.array(c.science.rms_history),
+            long_exposure_strehl=c.science.long_exposure_strehl,
+            long_exposure_psf=c.science.long_exposure_psf,
+            true_modes_nm=true_modes,
+            measured_modes_nm=measured,
+            seconds_per_frame=elapsed / max(n_frames, 1),
+            last_frames=np.asarray(frames_out),
+            timings_s=dict(c.timings_s),
+        )
+
+
+def run_simulation(config: SimulationConfig, **kwargs) -> LoopResult:
+    """Build and run in one call."""
+    return Simulation(config).run(**kwargs)

@@ -1,0 +1,183 @@
+"""One FFT backend for the whole package: pyfftw plans with wisdom, or a scipy fallback.
+
+Plans are made once per (shape, direction) and kept; they transform their own aligned
+buffer in place and are *unnormalised* in both directions (the pyramid model divides
+by the known constant once). Wisdom is stored on disk so that FFTW_MEASURE planning is
+paid once per machine.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import pickle
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from soapy_pwfs.errors import ParameterError
+
+try:  # pyfftw is a hard dependency, but a broken build must not make the package unusable
+    import pyfftw
+
+    HAVE_PYFFTW = True
+except ImportError:  # pragma: no cover - exercised only on machines without pyfftw
+    pyfftw = None
+    HAVE_PYFFTW = False
+
+import scipy.fft
+
+log = logging.getLogger(__name__)
+
+Precision = Literal["single", "double"]
+_PLANNER_FLAGS = {"estimate": "FFTW_ESTIMATE", "measure": "FFTW_MEASURE", "patient": "FFTW_PATIENT"}
+_wisdom_lock = threading.Lock()
+
+
+def default_cache_dir() -> Path:
+    """Directory for cached set-up products (``$SOAPY_PWFS_CACHE`` or ~/.cache/soapy_pwfs)."""
+    env = os.environ.get("SOAPY_PWFS_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "soapy_pwfs"
+
+
+def default_threads() -> int:
+    """FFT threads by default: every core this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+@dataclass
+class InPlaceFFT:
+    """A planned, unnormalised, in-place 2-D FFT over the last two axes of ``buffer``."""
+
+    buffer: np.ndarray
+    execute: Callable[[], None]
+
+
+@dataclass
+class FFTBackend:
+    """Factory and cache of in-place batched 2-D FFT plans.
+
+    Parameters
+    ----------
+    precision : {"single", "double"}
+        complex64 (default, fast) or complex128 (validation).
+    threads : int, optional
+        FFT threads; default all available cores.
+    planner : {"estimate", "measure", "patient"}
+        FFTW planning effort; "measure" by default (PATIENT costs minutes per shape).
+    use_pyfftw : bool
+        False forces the scipy.fft fallback.
+    wisdom_file : pathlib.Path, optional
+        Where FFTW wisdom is loaded from and saved to; default in the cache directory.
+        ``None`` after construction disables wisdom persistence.
+    """
+
+    precision: Precision = "single"
+    threads: int | None = None
+    planner: str = "measure"
+    use_pyfftw: bool = True
+    wisdom_file: Path | None = field(default=None)
+    _plans: dict = field(default_factory=dict, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.precision not in ("single", "double"):
+            raise ParameterError(
+                "precision", f"must be 'single' or 'double' (got {self.precision!r})"
+            )
+        if self.planner not in _PLANNER_FLAGS:
+            raise ParameterError(
+                "planner", f"must be one of {sorted(_PLANNER_FLAGS)} (got {self.planner!r})"
+            )
+        if self.threads is None:
+            self.threads = default_threads()
+        if int(self.threads) < 1:
+            raise ParameterError("threads", f"must be >= 1 (got {self.threads})")
+        self.threads = int(self.threads)
+        self.use_pyfftw = bool(self.use_pyfftw and HAVE_PYFFTW)
+        if self.use_pyfftw and self.wisdom_file is None:
+            self.wisdom_file = default_cache_dir() / f"fftw_wisdom_{self.precision}.bin"
+        if self.use_pyfftw:
+            self._load_wisdom()
+
+    @property
+    def complex_dtype(self) -> type:
+        """complex64 or complex128 according to ``precision``."""
+        return np.complex64 if self.precision == "single" else np.complex128
+
+    @property
+    def real_dtype(self) -> type:
+        """float32 or float64 according to ``precision``."""
+        return np.float32 if self.precision == "single" else np.float64
+
+    @property
+    def name(self) -> str:
+        """Short description for logs and benchmark records."""
+        lib = "pyfftw" if self.use_pyfftw else "scipy.fft"
+        return f"{lib}/{self.precision}/{self.threads} threads"
+
+    def plan(self, shape: tuple[int, ...], forward: bool) -> InPlaceFFT:
+        """Return the cached in-place plan for ``shape`` (batch axes first)."""
+        key = (tuple(int(s) for s in shape), bool(forward))
+        cached = self._plans.get(key)
+        if cached is not None:
+            return cached
+        made = self._make_plan(key[0], forward)
+        self._plans[key] = made
+        return made
+
+    def _make_plan(self, shape: tuple[int, ...], forward: bool) -> InPlaceFFT:
+        dtype = self.complex_dtype
+        if self.use_pyfftw:
+            buffer = pyfftw.empty_aligned(shape, dtype=dtype)
+            buffer[...] = 0
+            fftw = pyfftw.FFTW(
+                buffer,
+                buffer,
+                axes=(-2, -1),
+                direction="FFTW_FORWARD" if forward else "FFTW_BACKWARD",
+                flags=(_PLANNER_FLAGS[self.planner], "FFTW_DESTROY_INPUT"),
+                threads=self.threads,
+            )
+            self._save_wisdom()
+            # execute() skips the 1/N scaling that __call__ would apply to inverse FFTs.
+            return InPlaceFFT(buffer, fftw.execute)
+        buffer = np.zeros(shape, dtype=dtype)
+        workers = self.threads
+        transform = scipy.fft.fft2 if forward else scipy.fft.ifft2
+        # norm="backward" leaves the forward transform unscaled, "forward" the inverse.
+        norm = "backward" if forward else "forward"
+
+        def execute() -> None:
+            buffer[...] = transform(buffer, norm=norm, workers=workers, overwrite_x=True)
+
+        return InPlaceFFT(buffer, execute)
+
+    def _load_wisdom(self) -> None:
+        path = self.wisdom_file
+        if path is None or not path.exists():
+            return
+        try:
+            with _wisdom_lock:
+                pyfftw.import_wisdom(pickle.loads(path.read_bytes()))
+        except (OSError, ValueError, TypeError, pickle.UnpicklingError, EOFError) as exc:  # stale or foreign wisdom is harmless
+            log.debug("ignoring FFTW wisdom %s: %s", path, exc)
+
+    def _save_wisdom(self) -> None:
+        path = self.wisdom_file
+        if path is None:
+            return
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".tmp{os.getpid()}")
+            with _wisdom_lock:
+                tmp.write_bytes(pickle.dumps(pyfftw.export_wisdom()))
+            tmp.replace(path)
+        except OSError as exc:  # a read-only home must not stop a simulation
+            log.debug("could not save FFTW wisdom to %s: %s", path, exc)

@@ -1,0 +1,423 @@
+"""Monochromatic pyramid wavefront sensor (Verinaud-style numerical model).
+
+The five steps of the paper, for one wavelength:
+
+1. the residual OPD (nm) on the phase grid becomes the phase ``2 pi OPD / lambda``;
+2. a circular modulation of radius ``modulation_arcsec`` on sky moves the PSF around
+   the pyramid tip;
+3. an FFT gives the focal field at the tip;
+4. the four-face pyramid phase mask, whose slopes put the pupil images
+   ``pupil_separation_px`` apart, multiplies the focal field;
+5. an inverse FFT and ``|.|^2`` give the pupil images, binned to detector pixels.
+
+Step 2 is done by *shifting the analytic mask* rather than tilting the pupil:
+``|IFFT(shift(F, m) * M)|^2 = |IFFT(F * M(v + m))|^2``. One forward FFT per band then
+serves every modulation point, and each point costs one inverse FFT; all bands and
+points go through one batched plan (DESIGN section 4). ``method="direct"`` keeps the
+paper's literal tilt-the-pupil model as a reference.
+
+Conventions. Focal samples are taken at half-integer frequencies, so the pyramid apex
+falls between four pixels and no sample sits on an edge of the mask. The face seen by
+focal coordinates with ``v_x > 0, v_y > 0`` images its pupil at ``(+s, +s)`` from the
+detector centre, where ``s`` is :attr:`PyramidGeometry.pupil_shift_phase_px`. A positive
+OPD gradient along +x moves the PSF towards +v_x.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+
+from soapy_pwfs.errors import ParameterError
+from soapy_pwfs.optics.fft import FFTBackend
+from soapy_pwfs.optics.geometry import (
+    ARCSEC_RAD,
+    PyramidGeometry,
+    bin_image,
+    circular_pupil,
+    lambda_over_d_rad,
+)
+from soapy_pwfs.optics.kernels import KERNELS
+
+Method = Literal["shifted_mask", "direct"]
+
+#: Focal-field margin kept free outside the modulation circle, lambda/D: the PSF core
+#: and its first rings must stay on the pyramid for every modulation point.
+FIELD_MARGIN_LAMBDA_OVER_D = 3.0
+
+#: Default bytes of FFT buffer per batched inverse transform (a few FFTs that stay in
+#: the last-level cache while they are filled, transformed and accumulated).
+DEFAULT_CHUNK_BYTES = 4 * 2**20
+
+
+def default_modulation_points(radius_lambda_over_d: float) -> int:
+    """Number of modulation points: spacing <= 1 lambda/D along the circle.
+
+    A multiple of 4 keeps the four pyramid faces equally sampled; no modulation gives
+    a single point.
+    """
+    if radius_lambda_over_d <= 0.0:
+        return 1
+    return 4 * max(1, math.ceil(2.0 * math.pi * radius_lambda_over_d / 4.0 - 1e-9))
+
+
+def modulation_radius_lambda_over_d(
+    modulation_arcsec: float, wavelength_nm: float, diameter_m: float
+) -> float:
+    """Modulation radius in lambda/D at ``wavelength_nm`` for an angle fixed on sky."""
+    return modulation_arcsec * ARCSEC_RAD / lambda_over_d_rad(wavelength_nm, diameter_m)
+
+
+def _signed_half_frequencies(n: int) -> np.ndarray:
+    """Focal coordinates (samples) in FFT order, offset by half a sample."""
+    return np.fft.fftfreq(n, d=1.0 / n) + 0.5
+
+
+class PyramidPropagator:
+    """Batched noiseless propagation of several bands through one pyramid.
+
+    This is the engine behind :class:`Pyramid` and
+    :class:`~soapy_pwfs.optics.polychromatic.PolychromaticPyramid`; it is public for
+    users who need the raw machinery.
+
+    Parameters
+    ----------
+    geometry : PyramidGeometry
+        Shared sampling.
+    pupil : numpy.ndarray
+        (n_phase, n_phase) pupil amplitude.
+    wavelengths_nm : sequence of float
+        Band wavelengths.
+    modulation_lambda_over_d : sequence of float
+        Modulation radius of each band, lambda/D at that band.
+    n_points : sequence of int
+        Modulation points of each band.
+    backend : FFTBackend
+        FFT plans and precision.
+    method : {"shifted_mask", "direct"}
+        Fast shifted-mask model or the reference tilted-pupil model.
+    kernels : {"numba", "numpy"}
+        Implementation of the fill/accumulate loops.
+    chunk_bytes : int
+        FFT buffer size per batched inverse transform.
+    """
+
+    def __init__(
+        self,
+        geometry: PyramidGeometry,
+        pupil: np.ndarray,
+        wavelengths_nm: Sequence[float],
+        modulation_lambda_over_d: Sequence[float],
+        n_points: Sequence[int],
+        backend: FFTBackend,
+        method: Method = "shifted_mask",
+        kernels: str = "numba",
+        chunk_bytes: int = DEFAULT_CHUNK_BYTES,
+    ) -> None:
+        n = geometry.n_phase
+        if pupil.shape != (n, n):
+            raise ParameterError(
+                "pupil", f"must be ({n}, {n}) to match the phase sampling (got {pupil.shape})"
+            )
+        if method not in ("shifted_mask", "direct"):
+            raise ParameterError(
+                "method", f"must be 'shifted_mask' or 'direct' (got {method!r})"
+            )
+        if kernels not in KERNELS:
+            raise ParameterError("kernels", f"must be one of {sorted(KERNELS)} (got {kernels!r})")
+        self.geometry = geometry
+        self.backend = backend
+        self.method = method
+        self.wavelengths_nm = np.asarray(wavelengths_nm, dtype=float)
+        self.n_bands = len(self.wavelengths_nm)
+        self.modulation_lambda_over_d = np.asarray(modulation_lambda_over_d, dtype=float)
+        self.n_points = np.asarray(n_points, dtype=int)
+        self._fill, self._accumulate = KERNELS[kernels]
+        self.chunk_bytes = int(chunk_bytes)
+
+        size = geometry.fft_size
+        cdt = backend.complex_dtype
+        start = geometry.input_start_px
+        self._pupil_slice = (slice(start, start + n), slice(start, start + n))
+        grid = np.arange(size, dtype=float)
+        # The half-sample offset of the focal samples is a tilt of half a focal pixel.
+        ramp = np.exp(-1j * np.pi * (grid[:, None] + grid[None, :]) / size)
+        self._pupil_amplitude = pupil.astype(float)
+        self._pupil_ramp = (pupil * ramp[self._pupil_slice]).astype(cdt)
+        self._phase_per_nm = 2.0 * np.pi / self.wavelengths_nm
+
+        # Modulation points of every band, in focal samples (y, x), concatenated.
+        px_per_lod = geometry.focal_px_per_lambda_over_d
+        points, band_of_point = [], []
+        for band, (radius, count) in enumerate(
+            zip(self.modulation_lambda_over_d, self.n_points, strict=True)
+        ):
+            angles = 2.0 * np.pi * np.arange(count) / count
+            r_px = radius * px_per_lod
+            points.append(np.stack([r_px * np.sin(angles), r_px * np.cos(angles)], axis=1))
+            band_of_point.append(np.full(count, band))
+        self.points_px = np.concatenate(points)
+        self.band_of_point = np.concatenate(band_of_point)
+        self._first_point = np.concatenate([[0], np.cumsum(self.n_points)])
+
+        v = _signed_half_frequencies(size)
+        shift = geometry.pupil_shift_phase_px
+        if method == "shifted_mask":
+            vy = v[None, :] + self.points_px[:, 0:1]
+            vx = v[None, :] + self.points_px[:, 1:2]
+        else:  # the pupil is tilted instead; the mask stays put
+            vy = np.broadcast_to(v, (len(self.points_px), size))
+            vx = vy
+        self._mask_y = np.exp(-2j * np.pi * shift * np.abs(vy) / size).astype(cdt)
+        self._mask_x = np.exp(-2j * np.pi * shift * np.abs(vx) / size).astype(cdt)
+        if method == "direct":
+            tilt = 2.0 * np.pi * (
+                self.points_px[:, 0, None, None] * grid[None, :, None]
+                + self.points_px[:, 1, None, None] * grid[None, None, :]
+            ) / size
+            self._tilts = np.exp(1j * tilt[(slice(None), *self._pupil_slice)]).astype(cdt)
+
+        # |IFFT(FFT(E) mask)|^2 summed over the grid is size^4 sum|E|^2 per point.
+        energy = float(np.sum(self._pupil_amplitude**2))
+        self._norm = 1.0 / (self.n_points * size**4 * energy)
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def fft_size(self) -> int:
+        """FFT grid side, samples."""
+        return self.geometry.fft_size
+
+    def _items_per_chunk(self, n_items: int) -> int:
+        item_bytes = self.fft_size**2 * np.dtype(self.backend.complex_dtype).itemsize
+        max_items = max(1, self.chunk_bytes // item_bytes)
+        n_chunks = math.ceil(n_items / max_items)
+        return math.ceil(n_items / n_chunks)
+
+    def _fields_per_batch(self) -> int:
+        item_bytes = self.fft_size**2 * np.dtype(self.backend.complex_dtype).itemsize
+        return max(self.n_bands, (8 * self.chunk_bytes // item_bytes) // self.n_bands * self.n_bands)
+
+    # ------------------------------------------------------------ propagation
+    def intensities(self, opd_nm: np.ndarray, binned: bool = True) -> np.ndarray:
+        """Noiseless pupil images for a stack of OPDs.
+
+        Parameters
+        ----------
+        opd_nm : numpy.ndarray
+            (n_phase, n_phase) or (N, n_phase, n_phase) optical path difference, nm.
+        binned : bool
+            Bin to detector pixels (default) or return the phase-grid images.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N, band, y, x) images, each band normalised so that the whole frame sums
+            to 1 (the light entering the pupil; multiply by photons to get counts).
+        """
+        opd = np.asarray(opd_nm, dtype=float)
+        single = opd.ndim == 2
+        if single:
+            opd = opd[None]
+        n = self.geometry.n_phase
+        if opd.shape[-2:] != (n, n):
+            raise ParameterError(
+                "opd_nm", f"must be sampled on the {n} x {n} phase grid (got {opd.shape[-2:]})"
+            )
+        size = self.fft_size
+        out_side = size // self.geometry.oversampling if binned else size
+        result = np.empty((len(opd), self.n_bands, out_side, out_side), dtype=float)
+        per_batch = max(1, self._fields_per_batch() // self.n_bands)
+        for start in range(0, len(opd), per_batch):
+            stop = min(start + per_batch, len(opd))
+            images = self._propagate(opd[start:stop])
+            images = images.reshape(stop - start, self.n_bands, size, size)
+            images *= self._norm[None, :, None, None]
+            if binned:
+                images = bin_image(images, self.geometry.oversampling)
+            result[start:stop] = images
+        return result
+
+    def _propagate(self, opd: np.ndarray) -> np.ndarray:
+        """Sum over modulation points of |pupil field|^2, (N*band, size, size), unscaled."""
+        n_fields = len(opd) * self.n_bands
+        size = self.fft_size
+        if self.method == "direct":
+            return self._propagate_direct(opd)
+        forward = self.backend.plan((n_fields, size, size), forward=True)
+        fields = forward.buffer
+        fields[...] = 0
+        rows, cols = self._pupil_slice
+        for i, screen in enumerate(opd):
+            for band in range(self.n_bands):
+                phase = screen * self._phase_per_nm[band]
+                fields[i * self.n_bands + band, rows, cols] = self._pupil_ramp * np.exp(1j * phase)
+        forward.execute()
+
+        # Every (field, modulation point) pair is one inverse FFT.
+        field_index = np.repeat(np.arange(n_fields), self.n_points[np.tile(np.arange(self.n_bands), len(opd))])
+        point_index = np.concatenate(
+            [
+                np.arange(self._first_point[b], self._first_point[b + 1])
+                for _ in range(len(opd))
+                for b in range(self.n_bands)
+            ]
+        )
+        intensity = np.zeros((n_fields, size, size), dtype=self.backend.real_dtype)
+        per_chunk = self._items_per_chunk(len(field_index))
+        inverse = self.backend.plan((per_chunk, size, size), forward=False)
+        for lo in range(0, len(field_index), per_chunk):
+            hi = min(lo + per_chunk, len(field_index))
+            f_idx = field_index[lo:hi]
+            self._fill(fields, f_idx, point_index[lo:hi], self._mask_x, self._mask_y,
+                       inverse.buffer, hi - lo)
+            inverse.execute()
+            self._accumulate(inverse.buffer, f_idx, hi - lo, intensity)
+        return intensity.astype(float)
+
+    def _propagate_direct(self, opd: np.ndarray) -> np.ndarray:
+        """Reference model: one tilted pupil, one forward and one inverse FFT per point."""
+        size = self.fft_size
+        rows, cols = self._pupil_slice
+        mask = self._mask_y[0][:, None] * self._mask_x[0][None, :]
+        out = np.zeros((len(opd) * self.n_bands, size, size))
+        field = np.zeros((size, size), dtype=complex)
+        for i, screen in enumerate(opd):
+            for band in range(self.n_bands):
+                base = self._pupil_ramp * np.exp(1j * screen * self._phase_per_nm[band])
+                for p in range(self._first_point[band], self._first_point[band + 1]):
+                    field[...] = 0
+                    field[rows, cols] = base * self._tilts[p]
+                    focal = np.fft.fft2(field) * mask
+                    pupil_field = np.fft.ifft2(focal) * size**2
+                    out[i * self.n_bands + band] += np.abs(pupil_field) ** 2
+        return out
+
+    def focal_intensity(self, opd_nm: np.ndarray, band: int = 0) -> np.ndarray:
+        """Modulated PSF at the pyramid tip for one band, centred, normalised to sum 1."""
+        size = self.fft_size
+        rows, cols = self._pupil_slice
+        field = np.zeros((size, size), dtype=complex)
+        field[rows, cols] = self._pupil_ramp * np.exp(
+            1j * np.asarray(opd_nm) * self._phase_per_nm[band]
+        )
+        psf = np.abs(np.fft.fft2(field)) ** 2
+        total = np.zeros_like(psf)
+        freq = np.fft.fftfreq(size, d=1.0 / size)
+        for p in range(self._first_point[band], self._first_point[band + 1]):
+            dy, dx = self.points_px[p]
+            # Sub-sample shifts by Fourier interpolation of the PSF (illustration only).
+            total += np.abs(
+                np.fft.ifft2(
+                    np.fft.fft2(psf)
+                    * np.exp(-2j * np.pi * (dy * freq[:, None] + dx * freq[None, :]) / size)
+                )
+            )
+        total /= total.sum()
+        return np.fft.fftshift(total)
+
+
+class Pyramid:
+    """Monochromatic modulated pyramid wavefront sensor.
+
+    Parameters
+    ----------
+    wavelength_nm : float
+        Sensing wavelength, nm.
+    diameter_m : float
+        Telescope diameter, m.
+    modulation_arcsec : float
+        Radius of the circular modulation on sky, arcsec (0 for none).
+    geometry : PyramidGeometry
+        Sampling (see :func:`~soapy_pwfs.optics.geometry.make_geometry`).
+    pupil : numpy.ndarray, optional
+        (n_phase, n_phase) pupil amplitude; default a clear circular pupil, or an annulus
+        with ``central_obstruction``.
+    central_obstruction : float
+        Used only when ``pupil`` is not given.
+    n_modulation_points : int, optional
+        Default :func:`default_modulation_points` (<= 1 lambda/D spacing on the circle).
+    backend : FFTBackend, optional
+        Shared FFT plans; default single precision with pyfftw.
+    method : {"shifted_mask", "direct"}
+        Fast model (default) or the reference tilted-pupil model.
+    kernels : {"numba", "numpy"}
+        Implementation of the inner loops.
+    """
+
+    def __init__(
+        self,
+        wavelength_nm: float,
+        diameter_m: float,
+        modulation_arcsec: float,
+        geometry: PyramidGeometry,
+        pupil: np.ndarray | None = None,
+        central_obstruction: float = 0.0,
+        n_modulation_points: int | None = None,
+        backend: FFTBackend | None = None,
+        method: Method = "shifted_mask",
+        kernels: str = "numba",
+        chunk_bytes: int = DEFAULT_CHUNK_BYTES,
+    ) -> None:
+        if not wavelength_nm > 0:
+            raise ParameterError("wavelength_nm", f"must be > 0 (got {wavelength_nm})")
+        if not diameter_m > 0:
+            raise ParameterError("diameter_m", f"must be > 0 (got {diameter_m})")
+        if not modulation_arcsec >= 0:
+            raise ParameterError(
+                "modulation_arcsec", f"must be >= 0 (got {modulation_arcsec})"
+            )
+        self.wavelength_nm = float(wavelength_nm)
+        self.diameter_m = float(diameter_m)
+        self.modulation_arcsec = float(modulation_arcsec)
+        self.geometry = geometry
+        self.modulation_lambda_over_d = modulation_radius_lambda_over_d(
+            modulation_arcsec, wavelength_nm, diameter_m
+        )
+        limit = geometry.max_modulation_lambda_over_d(FIELD_MARGIN_LAMBDA_OVER_D)
+        if self.modulation_lambda_over_d > limit:
+            max_arcsec = limit * lambda_over_d_rad(wavelength_nm, diameter_m) / ARCSEC_RAD
+            raise ParameterError(
+                "modulation_arcsec",
+                f"{modulation_arcsec} arcsec is {self.modulation_lambda_over_d:.1f} lambda/D at "
+                f"{wavelength_nm:g} nm, beyond the focal field of view (radius "
+                f"{geometry.field_of_view_lambda_over_d / 2:g} lambda/D less a "
+                f"{FIELD_MARGIN_LAMBDA_OVER_D:g} lambda/D margin); use <= {max_arcsec:.3f} "
+                "arcsec or more phase pixels (oversampling)",
+            )
+        if n_modulation_points is None:
+            n_modulation_points = default_modulation_points(self.modulation_lambda_over_d)
+        if int(n_modulation_points) < 1:
+            raise ParameterError(
+                "n_modulation_points", f"must be >= 1 (got {n_modulation_points})"
+            )
+        self.n_modulation_points = int(n_modulation_points)
+        if pupil is None:
+            pupil = circular_pupil(geometry.n_phase, central_obstruction)
+        self.pupil = np.asarray(pupil, dtype=float)
+        self.backend = backend if backend is not None else FFTBackend()
+        self.propagator = PyramidPropagator(
+            geometry,
+            self.pupil,
+            [self.wavelength_nm],
+            [self.modulation_lambda_over_d],
+            [self.n_modulation_points],
+            self.backend,
+            method=method,
+            kernels=kernels,
+            chunk_bytes=chunk_bytes,
+        )
+
+    def intensity(self, opd_nm: np.ndarray) -> np.ndarray:
+        """Noiseless detector image (y, x) for one OPD (nm), summing to 1."""
+        return self.propagator.intensities(opd_nm)[0, 0]
+
+    def intensities(self, opd_nm: np.ndarray) -> np.ndarray:
+        """Noiseless detector images (N, y, x) for a stack of OPDs (nm)."""
+        return self.propagator.intensities(opd_nm)[:, 0]
+
+    def focal_intensity(self, opd_nm: np.ndarray) -> np.ndarray:
+        """Modulated PSF at the pyramid tip (centred), for figures."""
+        return self.propagator.focal_intensity(opd_nm)

@@ -1,0 +1,163 @@
+"""Slopes from the four pupil images, valid-pixel map and normalisation.
+
+The paper's estimator (Ragazzoni 1996):
+
+    Sx = ((I1 + I2) - (I3 + I4)) / norm,    Sy = ((I1 + I3) - (I2 + I4)) / norm
+
+with I1 the pupil fed by the face (+x, +y), I2 (+x, -y), I3 (-x, +y), I4 (-x, -y).
+``normalisation="global"`` divides by the mean four-pupil sum over valid pixels of the
+same frame (OOPAO, SPECULA and the paper's "Sigma I"); ``"local"`` divides each pixel by
+its own four-pupil sum (HCIPy, the original Ragazzoni/Verinaud definition). Reference
+slopes (flat wavefront) are subtracted.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from soapy_pwfs.errors import ParameterError
+from soapy_pwfs.optics.geometry import PyramidGeometry, bin_image
+
+Normalisation = Literal["global", "local"]
+
+#: (sign_x, sign_y) of the pyramid face feeding I1..I4.
+FACE_SIGNS = ((1, 1), (1, -1), (-1, 1), (-1, -1))
+
+
+def quadrant_slices(geometry: PyramidGeometry) -> list[tuple[slice, slice]]:
+    """Detector (rows, cols) slices of the four pupil images I1..I4."""
+    n = geometry.detector_pupil_px
+    out = []
+    for sx, sy in FACE_SIGNS:
+        r, c = geometry.detector_start(sy), geometry.detector_start(sx)
+        out.append((slice(r, r + n), slice(c, c + n)))
+    return out
+
+
+def quadrant_images(frames: np.ndarray, geometry: PyramidGeometry) -> np.ndarray:
+    """Cut the four pupil images out of detector frames.
+
+    Parameters
+    ----------
+    frames : numpy.ndarray
+        (..., y, x) detector frames.
+
+    Returns
+    -------
+    numpy.ndarray
+        (..., 4, n_det, n_det) images I1..I4.
+    """
+    return np.stack([frames[..., r, c] for r, c in quadrant_slices(geometry)], axis=-3)
+
+
+def valid_pixel_map(
+    pupil: np.ndarray,
+    geometry: PyramidGeometry,
+    threshold: float = 0.5,
+    alive_mask: np.ndarray | None = None,
+) -> np.ndarray:
+    """Pupil pixels used for slopes.
+
+    A detector pixel is valid when at least ``threshold`` of it is covered by the
+    geometric pupil and, if ``alive_mask`` is given, the pixel is alive in all four
+    pupil images (a dead pixel in one image corrupts both slopes there).
+
+    Parameters
+    ----------
+    pupil : numpy.ndarray
+        (n_phase, n_phase) pupil amplitude.
+    geometry : PyramidGeometry
+    threshold : float
+        Illuminated fraction, in (0, 1].
+    alive_mask : numpy.ndarray, optional
+        (detector, detector) bool, False for dead pixels.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n_det, n_det) bool.
+    """
+    if not 0.0 < threshold <= 1.0:
+        raise ParameterError("valid_threshold", f"must be in (0, 1] (got {threshold})")
+    k = geometry.oversampling
+    covered = bin_image((pupil > 0).astype(float), k) / k**2
+    valid = covered >= threshold - 1e-12
+    if alive_mask is not None:
+        alive = quadrant_images(np.asarray(alive_mask, dtype=bool), geometry)
+        valid &= alive.all(axis=0)
+    return valid
+
+
+class SlopeComputer:
+    """Sx/Sy slope vectors from detector frames.
+
+    Parameters
+    ----------
+    geometry : PyramidGeometry
+    valid : numpy.ndarray
+        (n_det, n_det) bool valid-pixel map.
+    normalisation : {"global", "local"}
+
+    Notes
+    -----
+    The slope vector is ``[Sx[valid], Sy[valid]]`` (length ``2 * n_valid``).
+    """
+
+    def __init__(
+        self, geometry: PyramidGeometry, valid: np.ndarray, normalisation: Normalisation = "global"
+    ) -> None:
+        if normalisation not in ("global", "local"):
+            raise ParameterError(
+                "normalisation", f"must be 'global' or 'local' (got {normalisation!r})"
+            )
+        if not np.any(valid):
+            raise ParameterError("valid", "no valid pixel: check the pupil and valid_threshold")
+        self.geometry = geometry
+        self.valid = np.asarray(valid, dtype=bool)
+        self.normalisation = normalisation
+        self.reference = np.zeros(2 * int(self.valid.sum()))
+        self._index = np.flatnonzero(self.valid)
+        rows, cols = np.divmod(self._index, self.valid.shape[1])
+        self._rows, self._cols = rows, cols
+
+    @property
+    def n_slopes(self) -> int:
+        """Length of a slope vector."""
+        return len(self.reference)
+
+    def raw(self, frames: np.ndarray) -> np.ndarray:
+        """Slopes without the reference subtracted, (..., 2 * n_valid)."""
+        quads = quadrant_images(np.asarray(frames, dtype=float), self.geometry)
+        q = quads[..., self._rows, self._cols]  # (..., 4, n_valid)
+        i1, i2, i3, i4 = q[..., 0, :], q[..., 1, :], q[..., 2, :], q[..., 3, :]
+        total = i1 + i2 + i3 + i4
+        sx = (i1 + i2) - (i3 + i4)
+        sy = (i1 + i3) - (i2 + i4)
+        if self.normalisation == "global":
+            norm = total.mean(axis=-1, keepdims=True)
+        else:
+            norm = total
+        # An empty frame (no photon at all) carries no information: slopes 0, not NaN.
+        safe = np.where(norm > 0, norm, 1.0)
+        sx = np.where(norm > 0, sx / safe, 0.0)
+        sy = np.where(norm > 0, sy / safe, 0.0)
+        return np.concatenate([sx, sy], axis=-1)
+
+    def set_reference(self, frame: np.ndarray) -> None:
+        """Take the slopes of ``frame`` (a flat-wavefront frame) as the zero point."""
+        self.reference = self.raw(frame)
+
+    def __call__(self, frames: np.ndarray) -> np.ndarray:
+        """Reference-subtracted slopes, (..., 2 * n_valid)."""
+        return self.raw(frames) - self.reference
+
+    def to_maps(self, slopes: np.ndarray) -> np.ndarray:
+        """Slope vector -> (2, n_det, n_det) maps of Sx and Sy (NaN outside valid)."""
+        n = self.geometry.detector_pupil_px
+        maps = np.full((2, n, n), np.nan)
+        half = len(self._index)
+        maps[0, self._rows, self._cols] = slopes[:half]
+        maps[1, self._rows, self._cols] = slopes[half:]
+        return maps

@@ -1,0 +1,161 @@
+"""The wavefront sensor as the loop sees it: optics + detector + band scheme + slopes.
+
+``optics`` stays pure (noiseless images that sum to 1); this module turns them into
+detected counts with the photon flux and the detector, reduces the bands with the
+chosen scheme and computes reference-subtracted slopes. Calibration goes through the
+same path without noise, so interaction matrices match what the loop measures.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from soapy_pwfs.control.schemes import Scheme
+from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
+from soapy_pwfs.optics.slopes import SlopeComputer, valid_pixel_map
+
+ProgressCallback = Callable[[int, int], None]
+
+
+class PyramidSensor:
+    """A polychromatic pyramid read by a detector, producing one slope vector.
+
+    Parameters
+    ----------
+    pyramid : PolychromaticPyramid
+        Optics (any number of bands; one band is a monochromatic sensor).
+    detector : object
+        ``expected_counts(photons)``, ``detect(photons, rng)`` and ``alive_mask``
+        (MKIDDetector or CCDDetector).
+    photons_per_band : numpy.ndarray
+        Mean photons per frame entering the pupil in each band.
+    scheme : Scheme
+        How bands are combined.
+    normalisation : {"global", "local"}
+    valid_threshold : float
+        Illuminated fraction for a valid pixel.
+    photon_noise : bool
+        False gives noiseless (expected) frames.
+    """
+
+    def __init__(
+        self,
+        pyramid: PolychromaticPyramid,
+        detector,
+        photons_per_band: np.ndarray,
+        scheme: Scheme,
+        normalisation: str = "global",
+        valid_threshold: float = 0.5,
+        photon_noise: bool = True,
+    ) -> None:
+        self.pyramid = pyramid
+        self.detector = detector
+        self.photons_per_band = np.asarray(photons_per_band, dtype=float)
+        self.scheme = scheme
+        self.photon_noise = bool(photon_noise)
+        self.valid = valid_pixel_map(
+            pyramid.pupil, pyramid.geometry, valid_threshold, detector.alive_mask
+        )
+        self.slopes = SlopeComputer(pyramid.geometry, self.valid, normalisation)
+        flat = np.zeros((pyramid.geometry.n_phase,) * 2)
+        self.reference_frames = self.expected_frames(flat[None])[0]
+        self.slopes.set_reference(self.scheme.reduce(self.reference_frames))
+
+    @property
+    def n_slopes(self) -> int:
+        """Length of the slope vector."""
+        n_channels = self.scheme.reduce(self.reference_frames).shape[0]
+        return n_channels * self.slopes.n_slopes
+
+    @property
+    def channel_slices(self) -> list[slice]:
+        """Slice of the slope vector belonging to each reduced channel (band)."""
+        n = self.slopes.n_slopes
+        count = self.scheme.reduce(self.reference_frames).shape[0]
+        return [slice(i * n, (i + 1) * n) for i in range(count)]
+
+    def expected_frames(self, opd_nm: np.ndarray) -> np.ndarray:
+        """Noiseless detected counts (N, band, y, x) for a stack of OPDs."""
+        images = self.pyramid.intensities(opd_nm)
+        photons = images * self.photons_per_band[None, :, None, None]
+        return np.stack([self.detector.expected_counts(p) for p in photons])
+
+    def slopes_from_frames(self, frames: np.ndarray) -> np.ndarray:
+        """(..., band, y, x) detected frames -> (..., n_slopes) slope vectors."""
+        reduced = self.scheme.reduce(frames)
+        values = self.slopes(reduced)  # (..., channel, 2 n_valid)
+        return values.reshape(*values.shape[:-2], -1)
+
+    def measure(self, opd_nm: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Detect one frame.
+
+        Returns
+        -------
+        frames : numpy.ndarray
+            (band, y, x) detected counts.
+        slopes : numpy.ndarray
+            (n_slopes,) slope vector.
+        """
+        photons = self.pyramid.intensity(opd_nm) * self.photons_per_band[:, None, None]
+        if self.photon_noise:
+            frames = self.detector.detect(photons, rng)
+        else:
+            frames = self.detector.expected_counts(photons)
+        return frames, self.slopes_from_frames(frames)
+
+    def interaction_matrix(
+        self,
+        modes_opd: Callable[[np.ndarray], np.ndarray],
+        n_modes: int,
+        amplitude_nm: float,
+        batch: int = 16,
+        progress: ProgressCallback | None = None,
+    ) -> np.ndarray:
+        """Push-pull interaction matrix (n_slopes, n_modes), slopes per nm RMS.
+
+        Parameters
+        ----------
+        modes_opd : callable
+            ``modes_opd(commands) -> OPD`` (the DM), commands in nm RMS.
+        n_modes : int
+        amplitude_nm : float
+            Push-pull amplitude, nm RMS.
+        batch : int
+            Modes propagated together (each gives a push and a pull OPD).
+        progress : callable, optional
+            Called with (modes done, n_modes).
+        """
+        columns = []
+        eye = np.eye(n_modes)
+        for lo in range(0, n_modes, batch):
+            hi = min(lo + batch, n_modes)
+            opds = np.stack(
+                [modes_opd(sign * amplitude_nm * eye[m]) for m in range(lo, hi) for sign in (1, -1)]
+            )
+            slopes = self.slopes_from_frames(self.expected_frames(opds))
+            columns.append((slopes[0::2] - slopes[1::2]).T / (2.0 * amplitude_nm))
+            if progress is not None:
+                progress(hi, n_modes)
+        return np.concatenate(columns, axis=1)
+
+    def slope_noise_variance(self) -> np.ndarray:
+        """Photon (and read) noise variance of each slope at the current flux.
+
+        For the global normalisation ``S = D / <N>`` with Poisson counts,
+        ``var(S) = (N_pixel + 4 sigma_ro^2) / <N>^2`` where ``N_pixel`` is the
+        four-pupil count at that pixel.
+        """
+        from soapy_pwfs.optics.slopes import quadrant_images
+
+        reduced = self.scheme.reduce(self.reference_frames)
+        quads = quadrant_images(reduced, self.pyramid.geometry)[..., self.valid]
+        total = quads.sum(axis=-2)  # (channel, n_valid)
+        read = float(getattr(self.detector, "read_noise_e", 0.0))
+        if self.slopes.normalisation == "global":
+            norm = total.mean(axis=-1, keepdims=True)
+        else:
+            norm = total
+        var = (np.maximum(total, 1e-12) + 4 * read**2) / np.maximum(norm, 1e-12) ** 2
+        return np.concatenate([var, var], axis=-1).reshape(-1)

@@ -22,6 +22,8 @@ Conventions (see ``DESIGN.md``):
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -59,6 +61,41 @@ def _check_positive(name: str, value: float, fix: str) -> float:
     if not math.isfinite(number) or number <= 0.0:
         raise ParameterError(name, f"must be finite and > 0, got {value!r}; {fix}")
     return number
+
+
+@functools.lru_cache(maxsize=16)
+def _screen_template(screen_size: int, pixel_scale_m: float, L0_m: float) -> PhaseScreenVonKarman:
+    """aotools screen for r0 = 1 m whose extrusion matrices are shared (cached).
+
+    Building the matrices (covariances, Cholesky, SVD) is most of an aotools screen's
+    start-up cost (tens to hundreds of ms, and erratic where threaded BLAS contends for
+    few cores); they do not depend on the seed and depend on r0 only through a scale.
+    """
+    return PhaseScreenVonKarman(screen_size, pixel_scale_m, 1.0, L0_m, random_seed=0)
+
+
+def _new_screen(
+    screen_size: int,
+    pixel_scale_m: float,
+    r0_500nm_m: float,
+    L0_m: float,
+    rng: np.random.Generator,
+) -> PhaseScreenVonKarman:
+    """Fresh aotools von Karman screen that reuses the cached extrusion matrices.
+
+    Equivalent to ``PhaseScreenVonKarman(screen_size, pixel_scale_m, r0_500nm_m, L0_m,
+    random_seed=rng)``: the phase covariance scales as r0^(-5/3), so A (a ratio of
+    covariances) is unchanged and B (a square root of one) scales as r0^(-5/6).
+    """
+    template = _screen_template(screen_size, pixel_scale_m, L0_m)
+    # Shallow copy: the matrices and stencil are shared read-only; add_row rebinds the
+    # screen array rather than writing into it, so copies never disturb each other.
+    screen = copy.copy(template)
+    screen.r0 = r0_500nm_m
+    screen.B_mat = template.B_mat * r0_500nm_m ** (-5.0 / 6.0)
+    screen.random_seed = rng
+    screen.make_initial_screen()
+    return screen
 
 
 def r0_at_wavelength(r0_500nm_m: float, wavelength_nm: float) -> float:
@@ -174,9 +211,7 @@ class _LayerScreen:
         # variances add up to that of the full r0.
         self.r0_500nm_m = r0_500nm_m * float(layer.fraction) ** (-3.0 / 5.0)
         self.shift_px_per_frame = float(layer.wind_speed_m_s) * frame_time_s / pixel_scale_m
-        self.screen = PhaseScreenVonKarman(
-            screen_size, pixel_scale_m, self.r0_500nm_m, L0_m, random_seed=rng
-        )
+        self.screen = _new_screen(screen_size, pixel_scale_m, self.r0_500nm_m, L0_m, rng)
         # Burn-in: scroll a whole screen's worth of rows through before frame 0. The
         # aotools start screen is an FFT screen (no subharmonics, no power above the
         # grid's Nyquist): its 1 px structure function is ~10 % low and it lacks the
@@ -283,14 +318,18 @@ class Atmosphere:
     Layer ``i`` has ``r0_i = r0 * fraction_i ** (-3/5)`` at 500 nm, so the layer
     structure functions add up to that of ``r0``. Each frame layer ``i`` moves by
     ``wind_speed * frame_time / pixel_scale`` px towards its wind direction. The aotools
-    screen is ``ceil(n sqrt 2) + 4`` px wide (8 px more for the cubic spline, plus one to
-    match the parity of ``n_pixels``) so that the window rotated to any direction, plus a one-pixel
-    sub-pixel offset, stays inside it. Whole-pixel displacements are made with
-    ``add_row``; the rest is an interpolated read-out (exact indexing for directions that
-    are multiples of 90 deg with whole-pixel displacement). Before frame 0 a whole
-    screen width of rows is scrolled through, so that frame 0 is made by the
-    covariance-exact ``add_row`` rather than by aotools' FFT start screen (whose 1 px
-    structure function is ~10 % low).
+    screen is ``ceil(n sqrt 2) + 4`` px wide (8 px more for the cubic spline, plus one
+    to match the parity of ``n_pixels``) so that the window rotated to any direction,
+    plus a sub-pixel offset of up to one pixel, stays inside it. Whole-pixel
+    displacements are made with ``add_row``; the rest is an interpolated read-out (exact
+    indexing for directions that are multiples of 90 deg with whole-pixel displacement).
+    Before frame 0 a whole screen width of rows is scrolled through, so that frame 0 is
+    made by the covariance-exact ``add_row`` rather than by aotools' FFT start screen
+    (whose 1 px structure function is ~10 % low).
+
+    The aotools extrusion matrices depend only on (screen size, pixel scale, L0) up to a
+    factor ``r0 ** (-5/6)`` on B; they are computed once per process for each such
+    triple and shared by every layer and every Atmosphere that uses it.
 
     Frame 0 is the screen as built. :meth:`opd_nm` returns the current frame,
     :meth:`step` moves on one frame, :meth:`next_opd_nm` does both in that order, so

@@ -69,13 +69,14 @@ def test_r0_follows_six_fifths_law() -> None:
 
 
 def test_structure_function_matches_von_karman() -> None:
-    # 12 independent seeds x 3 frames; each frame moves a whole screen width so that
-    # every sample is a fresh window. Paper-like sampling: 0.1 m px, r0 = 0.12 m, L0 = 25 m.
+    # 8 independent seeds x 4 frames; each frame moves more than a whole screen width,
+    # so every sample is a window of fresh screen. Paper-like sampling: 0.1 m px,
+    # r0 = 0.12 m, L0 = 25 m.
     n, r0, L0 = 64, 0.12, 25.0
     seps = np.array([1, 2, 4, 8])
     acc = np.zeros(seps.size)
     n_samples = 0
-    for seed in range(12):
+    for seed in range(8):
         # 100 px per frame > the 96 px aotools screen behind a 64 px window.
         speed = 100 * PIXEL_SCALE_M / FRAME_TIME_S
         atm = Atmosphere(
@@ -87,15 +88,16 @@ def test_structure_function_matches_von_karman() -> None:
             FRAME_TIME_S,
             np.random.default_rng(seed),
         )
-        for _ in range(3):
+        for _ in range(4):
             phase = _phase_rad(atm.next_opd_nm())
             acc += [_structure_function(phase, int(s)) for s in seps]
             n_samples += 1
     measured = acc / n_samples
     theory = structure_function_vk(seps * PIXEL_SCALE_M, r0, L0)
-    # Tolerance 20 %: ensemble scatter (~5 %) plus the approximation of the 2-column
-    # infinite-screen method at the largest separations (~5 % low at 0.8 m).
-    np.testing.assert_allclose(measured / theory, 1.0, atol=0.2)
+    # Measured within 3 %. Tolerance 15 %: ensemble scatter (~5 % at 8 px) plus the
+    # 2-column infinite-screen approximation, which biases the largest separations by
+    # +-5-9 % depending on screen width. A 7 % error in r0 would already fail.
+    np.testing.assert_allclose(measured / theory, 1.0, atol=0.15)
 
 
 def test_variance_scales_as_r0_to_minus_five_thirds() -> None:
@@ -157,9 +159,9 @@ def test_oblique_interpolation_smoothing_is_as_documented() -> None:
     ratios = {}
     for order in (1, 3):
         acc = np.zeros(2)
-        for seed in range(6):
+        for seed in range(4):
             atm = _one_layer(100.0, 45.0, seed=seed, order=order)
-            for _ in range(4):
+            for _ in range(6):
                 phase = _phase_rad(atm.next_opd_nm())
                 acc += [_structure_function(phase, 1), _structure_function(phase, 4)]
         ratios[order] = acc / 24 / theory
@@ -217,7 +219,7 @@ def test_layers_split_r0_and_add_independently() -> None:
     var_total, var_sum, d1_total = 0.0, 0.0, 0.0
     d1_layers = np.zeros(len(fractions))
     n_samples = 0
-    for seed in range(10):
+    for seed in range(6):
         # Fresh window every frame (60 px > the 50 px screen), as in the statistics test.
         speed = 60 * PIXEL_SCALE_M / FRAME_TIME_S
         # Axis-aligned whole-pixel moves: exact read-out, so no interpolation smoothing.
@@ -225,7 +227,7 @@ def test_layers_split_r0_and_add_independently() -> None:
         atm = Atmosphere(
             n, PIXEL_SCALE_M, r0, L0, layers, FRAME_TIME_S, np.random.default_rng(seed)
         )
-        for _ in range(4):
+        for _ in range(6):
             atm.step()
             per_layer = atm.layer_opds_nm()
             total = atm.opd_nm()
@@ -237,7 +239,7 @@ def test_layers_split_r0_and_add_independently() -> None:
             n_samples += 1
     assert atm.layer_r0_500nm_m == pytest.approx([r0 * f ** (-0.6) for f in fractions])
     # Independent layers: variances add. The window variance is carried by L0-scale
-    # modes, so 40 windows scatter by ~+-20 %; the 1 px structure function, carried by
+    # modes, so 36 windows scatter by ~+-20 %; the 1 px structure function, carried by
     # many small cells, adds up to a few per cent.
     assert var_total / var_sum == pytest.approx(1.0, abs=0.35)
     assert d1_total / d1_layers.sum() == pytest.approx(1.0, abs=0.08)

@@ -1,0 +1,7 @@
+"""python -m soapy_pwfs."""
+
+import sys
+
+from soapy_pwfs.cli import main
+
+sys.exit(main())

@@ -1,0 +1,89 @@
+"""Figures of a run: Strehl and residual over time, PSF, WFS frames, singular values."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # figures are files; never open a window
+import matplotlib.pyplot as plt
+import numpy as np
+
+
+def _save(fig, path: Path) -> None:
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def run_figures(out_dir: Path, components, result) -> list[Path]:
+    """Write the standard PNG figures of a closed-loop run; return their paths."""
+    cfg = components.config
+    burn = cfg.loop.burn_in_frames
+    paths = []
+    frames = np.arange(len(result.strehl))
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    ax1.plot(frames, result.strehl, lw=0.8)
+    ax1.axvline(burn, color="grey", ls=":", label="burn-in")
+    ax1.axhline(result.long_exposure_strehl, color="C3", ls="--",
+                label=f"long exposure {result.long_exposure_strehl:.3f}")
+    ax1.set_ylabel(f"Strehl at {cfg.science.wavelength_nm:g} nm")
+    ax1.set_ylim(0, 1)
+    ax1.legend(loc="lower right")
+    ax2.plot(frames, result.residual_rms_nm, lw=0.8, color="C1")
+    ax2.set_yscale("log")
+    ax2.set_ylabel("residual RMS [nm]")
+    ax2.set_xlabel("frame")
+    bands = ", ".join(f"{w:g}" for w in cfg.wfs.wavelengths_nm)
+    ax1.set_title(f"{cfg.name}: {cfg.control.scheme} scheme, bands {bands} nm, "
+                  f"mag {cfg.photometry.magnitude:g}")
+    paths.append(out_dir / "strehl_vs_time.png")
+    _save(fig, paths[-1])
+
+    psf = result.long_exposure_psf
+    if psf.size:
+        fig, ax = plt.subplots(figsize=(5, 4.2))
+        c = psf.shape[0] // 2
+        half = min(c, 20 * cfg.science.padding)
+        crop = psf[c - half : c + half, c - half : c + half]
+        extent = [-half / cfg.science.padding, half / cfg.science.padding] * 2
+        im = ax.imshow(np.log10(np.maximum(crop, 1e-6)), extent=extent, origin="lower",
+                       cmap="inferno", vmin=-5, vmax=0)
+        fig.colorbar(im, ax=ax, label="log10 intensity / perfect peak")
+        ax.set_xlabel("lambda/D")
+        ax.set_ylabel("lambda/D")
+        ax.set_title(f"Long-exposure PSF, Strehl {result.long_exposure_strehl:.3f}")
+        paths.append(out_dir / "psf_long_exposure.png")
+        _save(fig, paths[-1])
+
+    last = result.last_frames
+    if last.ndim == 3:
+        n = last.shape[0]
+        fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.4), squeeze=False)
+        labels = (
+            [f"{w:g} nm" for w in cfg.wfs.wavelengths_nm] if n == len(cfg.wfs.wavelengths_nm)
+            else ["all bands"]
+        )
+        for ax, frame, label in zip(axes[0], last, labels, strict=False):
+            im = ax.imshow(frame, origin="lower", cmap="viridis")
+            ax.set_title(f"WFS frame {label}")
+            fig.colorbar(im, ax=ax, fraction=0.046, label="counts")
+        paths.append(out_dir / "wfs_frames.png")
+        _save(fig, paths[-1])
+
+    s = components.control.singular_values
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax.semilogy(s / s[0], ".", ms=3)
+    if components.control.n_removed:
+        ax.axvline(len(s) - components.control.n_removed - 0.5, color="C3", ls="--",
+                   label=f"{components.control.n_removed} removed")
+        ax.legend()
+    ax.set_xlabel("singular value index")
+    ax.set_ylabel("s / s_max")
+    ax.set_title("Interaction matrix singular values")
+    paths.append(out_dir / "singular_values.png")
+    _save(fig, paths[-1])
+    return paths

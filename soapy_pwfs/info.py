@@ -1,0 +1,108 @@
+"""Derived quantities of a configuration (what ``soapy_pwfs info`` prints)."""
+
+from __future__ import annotations
+
+import math
+
+from soapy_pwfs.atmosphere import r0_at_wavelength
+from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.optics.geometry import ARCSEC_RAD, lambda_over_d_rad, make_geometry
+from soapy_pwfs.optics.pyramid import default_modulation_points, modulation_radius_lambda_over_d
+
+
+def derived_quantities(config: SimulationConfig) -> dict:
+    """Sampling, per-band optics and photometry implied by a configuration.
+
+    Returns
+    -------
+    dict
+        ``sampling`` (phase/detector/FFT sizes, focal sampling and field), ``bands``
+        (one dict per band: wavelength, r0, lambda/D, modulation radius, points,
+        photons per frame, R) and ``science`` (r0 and lambda/D at the science band).
+    """
+    from soapy_pwfs.build import photons_for
+    from soapy_pwfs.detectors.mkid import resolving_power_at
+
+    wfs = config.wfs
+    geometry = make_geometry(wfs.detector_pupil_px, wfs.oversampling, wfs.pupil_separation_px)
+    d = config.telescope.diameter_m
+    photons = photons_for(config)
+    points = wfs.modulation_points
+    bands = []
+    for i, w in enumerate(wfs.wavelengths_nm):
+        radius = modulation_radius_lambda_over_d(wfs.modulation_arcsec, w, d)
+        n_points = (
+            default_modulation_points(radius)
+            if points is None
+            else points[0 if len(points) == 1 else i]
+        )
+        if config.detector.type == "mkid":
+            r = float(
+                resolving_power_at(
+                    w,
+                    config.detector.resolving_power,
+                    config.detector.reference_wavelength_nm,
+                    config.detector.resolution_scaling,
+                )
+            )
+        else:
+            r = None
+        bands.append(
+            {
+                "wavelength_nm": w,
+                "r0_m": r0_at_wavelength(config.atmosphere.r0_500nm_m, w),
+                "lambda_over_d_arcsec": lambda_over_d_rad(w, d) / ARCSEC_RAD,
+                "modulation_lambda_over_d": radius,
+                "modulation_points": int(n_points),
+                "photons_per_frame": float(photons[i]),
+                "resolving_power": r,
+            }
+        )
+    sci = config.science.wavelength_nm
+    return {
+        "sampling": {
+            "phase_px_across_pupil": geometry.n_phase,
+            "phase_pixel_m": d / geometry.n_phase,
+            "detector_pupil_px": geometry.detector_pupil_px,
+            "detector_frame_px": geometry.detector_size_px,
+            "fft_size_px": geometry.fft_size,
+            "focal_px_per_lambda_over_d": geometry.focal_px_per_lambda_over_d,
+            "focal_field_lambda_over_d": geometry.field_of_view_lambda_over_d,
+        },
+        "bands": bands,
+        "science": {
+            "wavelength_nm": sci,
+            "r0_m": r0_at_wavelength(config.atmosphere.r0_500nm_m, sci),
+            "d_over_r0": d / r0_at_wavelength(config.atmosphere.r0_500nm_m, sci),
+        },
+        "dm_modes": config.dm.n_modes,
+        "fitting_error_budget": fitting_servo_budget(config),
+    }
+
+
+def fitting_servo_budget(config: SimulationConfig) -> dict:
+    """A simple error budget at the science wavelength (rad^2 and expected Strehl).
+
+    Fitting: ``0.2944 N^(-sqrt(3)/2) (D/r0)^(5/3)`` (Noll 1976, Kolmogorov, N modes).
+    Servo: ``(f_G / f_c)^(5/3)`` with the Greenwood frequency ``0.427 v / r0`` and the
+    integrator bandwidth ``f_c = g f_s / (2 pi (1 + delay))`` (a rough 0 dB crossing).
+    Photon noise and aliasing are not included: this is the bright-star ceiling.
+    """
+    sci = config.science.wavelength_nm
+    r0 = r0_at_wavelength(config.atmosphere.r0_500nm_m, sci)
+    d = config.telescope.diameter_m
+    n = config.dm.n_modes
+    fitting = 0.2944 * n ** (-math.sqrt(3) / 2) * (d / r0) ** (5 / 3)
+    layers = config.atmosphere.layers
+    v_eff = sum(layer.fraction * layer.wind_speed_m_s ** (5 / 3) for layer in layers) ** (3 / 5)
+    f_g = 0.427 * v_eff / r0
+    ctl = config.control
+    f_c = ctl.gain * config.loop.frame_rate_hz / (2 * math.pi * (1 + ctl.delay_frames))
+    servo = (f_g / f_c) ** (5 / 3) if f_c > 0 else float("inf")
+    return {
+        "fitting_rad2": fitting,
+        "servo_rad2": servo,
+        "strehl_expected": math.exp(-(fitting + servo)),
+        "greenwood_hz": f_g,
+        "bandwidth_hz": f_c,
+    }

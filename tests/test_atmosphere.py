@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from aotools.turbulence.infinitephasescreen import PhaseScreenVonKarman
 from aotools.turbulence.slopecovariance import structure_function_vk
 
 from soapy_pwfs.atmosphere import Atmosphere, Layer, r0_at_wavelength
@@ -108,6 +109,30 @@ def test_variance_scales_as_r0_to_minus_five_thirds() -> None:
         oa, ob = a.next_opd_nm(), b.next_opd_nm()
         assert np.var(oa) / np.var(ob) == pytest.approx(2.0 ** (5.0 / 3.0), rel=1e-6)
         np.testing.assert_allclose(oa, 2.0 ** (5.0 / 6.0) * ob, atol=1e-6 * np.std(oa))
+
+
+def test_frame_zero_is_the_burnt_in_aotools_screen_in_nm() -> None:
+    # Black-box reference: aotools' own screen with the layer's child generator and
+    # r0, scrolled by a screen width (burn-in), centre-cropped, rad at 500 nm -> nm.
+    n, r0, L0, seed = 32, 0.12, 25.0, 9
+    atm = Atmosphere(
+        n,
+        PIXEL_SCALE_M,
+        r0,
+        L0,
+        [Layer(1.0, 0.0, 90.0)],
+        FRAME_TIME_S,
+        np.random.default_rng(seed),
+    )
+    size = atm.screen_size
+    assert size == 50  # ceil(32 sqrt 2) + 4 = 50, already of the parity of 32
+    child = np.random.default_rng(seed).spawn(1)[0]
+    ref = PhaseScreenVonKarman(size, PIXEL_SCALE_M, r0, L0, random_seed=child)
+    for _ in range(size):
+        ref.add_row()
+    lo = (size - n) // 2
+    expected = ref.scrn[lo : lo + n, lo : lo + n] * 500.0 / (2.0 * np.pi)
+    np.testing.assert_allclose(atm.opd_nm(), expected, rtol=0, atol=1e-6 * np.std(expected))
 
 
 # --- frozen flow ----------------------------------------------------------------------

@@ -303,6 +303,7 @@ def build(config: SimulationConfig, progress: ProgressCallback | None = None,
         [Layer(lay.fraction, lay.wind_speed_m_s, lay.wind_direction_deg) for lay in atm_cfg.layers],
         1.0 / config.loop.frame_rate_hz,
         np.random.default_rng([config.seed, 1]),
+        interpolation_order=atm_cfg.interpolation_order,
     )
     science = ScienceCamera(pupil, config.science.wavelength_nm, config.science.padding,
                             config.loop.burn_in_frames)

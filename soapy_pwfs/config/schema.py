@@ -54,6 +54,10 @@ class AtmosphereConfig:
     r0_500nm_m: float = spec(0.12, "Fried parameter at 500 nm; scaled as lambda^(6/5).", "m", gt=0)
     L0_m: float = spec(25.0, "Outer scale.", "m", gt=0)
     layers: tuple[LayerConfig, ...] = spec((LayerConfig(),), "List of layers (fraction, wind).")
+    interpolation_order: int = spec(
+        3, "Sub-pixel frozen-flow interpolation: 1 bilinear (fast, smooths 1 px scales by "
+        "~20 % and makes Strehl flicker), 3 cubic spline.", "", ge=1, le=3
+    )
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,56 @@
+"""The command line: clean one-line errors, info output, a small run folder."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import yaml
+
+from tests.helpers import small
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "soapy_pwfs", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=300)
+
+
+def test_bad_config_exits_nonzero_with_one_line_and_no_traceback(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("wfs:\n  modulation_arcsecs: 0.08\n")
+    out = run_cli("info", str(path))
+    assert out.returncode == 2
+    assert "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+    assert "wfs.modulation_arcsecs" in out.stderr and "wfs.modulation_arcsec'" in out.stderr
+
+
+def test_missing_file_is_a_clean_error(tmp_path):
+    out = run_cli("run", str(tmp_path / "nope.yaml"))
+    assert out.returncode == 2 and "does not exist" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_info_prints_derived_quantities():
+    out = run_cli("info", "conf/pwfs_1700.yaml", "--json")
+    assert out.returncode == 0, out.stderr
+    info = json.loads(out.stdout)
+    band = info["bands"][0]
+    assert band["modulation_points"] == 12
+    assert abs(band["r0_m"] - 0.12 * (1700 / 500) ** 1.2) < 1e-12
+    assert info["sampling"]["fft_size_px"] == 176
+
+
+def test_run_writes_the_run_folder(tmp_path):
+    cfg = tmp_path / "small.yaml"
+    cfg.write_text(yaml.safe_dump(small(loop={"frames": 20, "burn_in_frames": 5})))
+    out_dir = tmp_path / "run"
+    out = run_cli("run", str(cfg), "--out", str(out_dir), "--seed", "7")
+    assert out.returncode == 0, out.stderr
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["seed"] == 7 and summary["frames"] == 20
+    assert 0 < summary["long_exposure_strehl"] <= 1
+    for name in ("config.yaml", "telemetry.npz", "strehl_vs_time.png", "wfs_frames.png"):
+        assert (out_dir / name).exists(), name
+    resolved = yaml.safe_load((out_dir / "config.yaml").read_text())
+    assert resolved["seed"] == 7 and resolved["wfs"]["modulation_arcsec"] == 0.3

@@ -1,0 +1,103 @@
+"""Interaction matrices of the schemes, SVD truncation, dead pixels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from soapy_pwfs.build import build
+from soapy_pwfs.config import config_from_dict
+from soapy_pwfs.control.reconstructor import svd_control_matrix
+from soapy_pwfs.control.schemes import make_scheme
+from soapy_pwfs.errors import ParameterError
+from soapy_pwfs.optics.slopes import quadrant_images, valid_pixel_map
+from soapy_pwfs.sensor import PyramidSensor
+from tests.helpers import small
+
+TWO_BANDS = {"wavelengths_nm": [700.0, 1700.0], "detector_pupil_px": 16, "oversampling": 2,
+             "modulation_arcsec": 0.3}
+
+
+@pytest.fixture(scope="module")
+def two_band():
+    cfg = config_from_dict(small(wfs=TWO_BANDS, dm={"n_modes": 20},
+                                 control={"scheme": "combined"},
+                                 photometry={"photons_per_frame": [2e5, 6e5]},
+                                 numerics={"cache": False}))
+    return build(cfg)
+
+
+def _sensor_for(components, scheme):
+    n_bands = len(components.config.wfs.wavelengths_nm)
+    return PyramidSensor(components.pyramid, components.detector, components.photons_per_band,
+                         make_scheme(scheme, 0, n_bands))
+
+
+def test_combined_matrix_is_the_stack_of_band_matrices(two_band):
+    c = two_band
+    im = c.interaction
+    bands = []
+    for b in range(2):
+        sensor = PyramidSensor(c.pyramid, c.detector, c.photons_per_band, make_scheme("single", b, 2))
+        bands.append(sensor.interaction_matrix(c.dm.opd_nm, c.dm.n_modes, 10.0))
+    assert np.allclose(im, np.vstack(bands), rtol=1e-6, atol=1e-9)
+
+
+def test_summed_matrix_is_the_flux_weighted_sum_of_band_matrices(two_band):
+    """Global normalisation: S_sum = sum_b F_b S_b / sum_b F_b, with F_b the mean
+    four-pupil flux of band b over valid pixels; its push-pull derivative is the same
+    flux-weighted sum of the band matrices (to first order in the push amplitude)."""
+    c = two_band
+    summed = _sensor_for(c, "summed").interaction_matrix(c.dm.opd_nm, c.dm.n_modes, 1.0)
+    bands, flux = [], []
+    for b in range(2):
+        sensor = PyramidSensor(c.pyramid, c.detector, c.photons_per_band, make_scheme("single", b, 2))
+        bands.append(sensor.interaction_matrix(c.dm.opd_nm, c.dm.n_modes, 1.0))
+        quads = quadrant_images(sensor.reference_frames[b], c.pyramid.geometry)
+        flux.append(quads.sum(axis=0)[sensor.valid].mean())
+    weights = np.array(flux) / np.sum(flux)
+    expected = weights[0] * bands[0] + weights[1] * bands[1]
+    assert np.linalg.norm(summed - expected) / np.linalg.norm(expected) < 2e-3
+    # and it is not simply the unweighted mean
+    plain = 0.5 * (bands[0] + bands[1])
+    assert np.linalg.norm(summed - plain) / np.linalg.norm(expected) > 0.05
+
+
+def test_truncating_smallest_singular_values_removes_tip_tilt(two_band):
+    """The DESIGN pitfall: a modulated pyramid senses tip/tilt least, so zeroing the
+    smallest singular values of a modal matrix takes tip/tilt (modes 0, 1) away."""
+    im = two_band.interaction
+    full = svd_control_matrix(im)
+    assert full.n_removed == 0 and full.removed_modes == ()
+    cut = svd_control_matrix(im, truncate_count=2)
+    assert cut.n_removed == 2
+    assert set(cut.removed_modes) == {0, 1}
+    # the truncated reconstructor is (nearly) blind to a pure tip
+    tip = np.zeros(im.shape[1])
+    tip[0] = 1.0
+    assert abs((cut.matrix @ (im @ tip))[0]) < 0.1
+    assert (full.matrix @ (im @ tip))[0] == pytest.approx(1.0, rel=1e-6)
+
+
+def test_relative_threshold_and_bad_truncation():
+    rng = np.random.default_rng(0)
+    im = rng.standard_normal((50, 10)) @ np.diag(np.logspace(0, -4, 10))
+    cm = svd_control_matrix(im, rcond=1e-2)
+    assert cm.n_removed == int(np.sum(np.linalg.svd(im, compute_uv=False) < 1e-2 * 1.0 * np.linalg.svd(im, compute_uv=False)[0]))
+    with pytest.raises(ParameterError):
+        svd_control_matrix(im, truncate_count=10)
+
+
+def test_dead_pixels_leave_the_valid_map_and_the_interaction_matrix():
+    cfg = config_from_dict(small(detector={"pixel_yield": 0.9, "map_seed": 3},
+                                 dm={"n_modes": 10}, numerics={"cache": False}))
+    c = build(cfg)
+    geometry = c.pyramid.geometry
+    geometric = valid_pixel_map(c.pupil, geometry)
+    alive = quadrant_images(c.detector.alive_mask, geometry).all(axis=0)
+    assert np.array_equal(c.sensor.valid, geometric & alive)
+    assert c.sensor.valid.sum() < geometric.sum()
+    assert c.interaction.shape[0] == 2 * c.sensor.valid.sum()
+    # dead pixels record nothing, whatever the light
+    frames, _ = c.sensor.measure(np.zeros((geometry.n_phase,) * 2), np.random.default_rng(0))
+    assert np.all(frames[:, ~c.detector.alive_mask] == 0)

@@ -306,6 +306,6 @@ def build(config: SimulationConfig, progress: ProgressCallback | None = None,
         interpolation_order=atm_cfg.interpolation_order,
     )
     science = ScienceCamera(pupil, config.science.wavelength_nm, config.science.padding,
-                            config.loop.burn_in_frames)
+                            config.loop.burn_in_frames, backend=pyramid.backend)
     return Components(config, pupil, pyramid, detector, sensor, dm, atmosphere, science,
                       interaction, control, photons, timings)

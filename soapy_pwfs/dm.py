@@ -76,7 +76,9 @@ class ModalDM:
         self.modes = np.asarray(modes, dtype=float)
         self.pupil = np.asarray(pupil, dtype=float)
         self._inside = self.pupil > 0
-        self._flat = self.modes[:, self._inside]  # (modes, pixels)
+        # float32 halves the cost of the two products per frame; 7 digits on a
+        # micron-scale OPD is far below a nanometre.
+        self._flat = self.modes[:, self._inside].astype(np.float32)  # (modes, pixels)
 
     @property
     def n_modes(self) -> int:
@@ -86,10 +88,10 @@ class ModalDM:
     def opd_nm(self, commands_nm: np.ndarray) -> np.ndarray:
         """Mirror OPD (n, n) in nm for modal commands (nm RMS)."""
         out = np.zeros(self.pupil.shape)
-        out[self._inside] = np.asarray(commands_nm) @ self._flat
+        out[self._inside] = np.asarray(commands_nm, dtype=np.float32) @ self._flat
         return out
 
     def project(self, opd_nm: np.ndarray) -> np.ndarray:
         """Modal coefficients (nm RMS) of an OPD, by orthogonal projection on the pupil."""
-        values = np.asarray(opd_nm)[..., self._inside]
-        return values @ self._flat.T / self._flat.shape[1]
+        values = np.asarray(opd_nm, dtype=np.float32)[..., self._inside]
+        return (values @ self._flat.T).astype(float) / self._flat.shape[1]

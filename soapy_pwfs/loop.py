@@ -22,6 +22,7 @@ import numpy as np
 from soapy_pwfs.build import Components, build
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.integrator import Integrator
+from soapy_pwfs.threads import single_threaded_blas
 
 FrameCallback = Callable[[int, int, float], None]
 
@@ -74,7 +75,10 @@ class Simulation:
         cache_dir: Path | None = None,
     ) -> None:
         self.config = config
-        self.components = components or build(config, progress=progress, cache_dir=cache_dir)
+        if components is None:
+            with single_threaded_blas():
+                components = build(config, progress=progress, cache_dir=cache_dir)
+        self.components = components
 
     def run(
         self,
@@ -94,6 +98,10 @@ class Simulation:
         on_frame : callable, optional
             ``on_frame(k, frames, strehl)`` after each frame (progress bars).
         """
+        with single_threaded_blas():
+            return self._run(frames, seed, on_frame)
+
+    def _run(self, frames: int | None, seed: int | None, on_frame: FrameCallback | None):
         c = self.components
         cfg = self.config
         n_frames = int(frames if frames is not None else cfg.loop.frames)

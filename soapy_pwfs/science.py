@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.fft
 
 from soapy_pwfs.errors import ParameterError
+from soapy_pwfs.optics.fft import FFTBackend
 
 
 class ScienceCamera:
@@ -30,6 +30,8 @@ class ScienceCamera:
         centred between pixels below ~5 %.
     burn_in_frames : int
         Frames excluded from the long exposure.
+    backend : FFTBackend, optional
+        FFT plans (default double precision, so Strehl is exact to 1e-12).
     """
 
     def __init__(
@@ -38,7 +40,7 @@ class ScienceCamera:
         wavelength_nm: float = 1650.0,
         padding: int = 4,
         burn_in_frames: int = 0,
-        threads: int = 1,
+        backend: FFTBackend | None = None,
     ) -> None:
         if not wavelength_nm > 0:
             raise ParameterError("wavelength_nm", f"must be > 0 (got {wavelength_nm})")
@@ -48,10 +50,10 @@ class ScienceCamera:
         self.wavelength_nm = float(wavelength_nm)
         self.padding = int(padding)
         self.burn_in_frames = int(burn_in_frames)
-        self._threads = int(threads)
         self._inside = self.pupil > 0
         self._size = self.pupil.shape[0] * self.padding
-        self._field = np.zeros((self._size, self._size), dtype=np.complex128)
+        backend = backend if backend is not None else FFTBackend("double", wisdom_file=None)
+        self._fft = backend.plan((self._size, self._size), forward=True)
         self.perfect_psf = self.psf(np.zeros(self.pupil.shape))
         self._peak = float(self.perfect_psf.max())
         self.reset()
@@ -67,12 +69,11 @@ class ScienceCamera:
     def psf(self, opd_nm: np.ndarray) -> np.ndarray:
         """Unnormalised PSF (intensity), centred."""
         n = self.pupil.shape[0]
-        self._field[...] = 0
-        self._field[:n, :n] = self.pupil * np.exp(
-            2j * np.pi * np.asarray(opd_nm) / self.wavelength_nm
-        )
-        focal = scipy.fft.fft2(self._field, workers=self._threads)
-        return np.fft.fftshift(focal.real**2 + focal.imag**2)
+        field = self._fft.buffer
+        field[...] = 0
+        field[:n, :n] = self.pupil * np.exp(2j * np.pi * np.asarray(opd_nm) / self.wavelength_nm)
+        self._fft.execute()
+        return np.fft.fftshift(field.real**2 + field.imag**2).astype(float)
 
     def residual_rms_nm(self, opd_nm: np.ndarray) -> float:
         """Piston-free RMS of the OPD over the pupil, nm."""

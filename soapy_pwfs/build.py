@@ -196,7 +196,9 @@ def calibration_key(config: SimulationConfig, photons: np.ndarray) -> str:
             "detector": asdict(det) | {"photon_noise": None},
             "flux": np.round(flux, 10).tolist(),
             "dm": asdict(config.dm),
-            "scheme": [config.control.scheme, config.control.band],
+            # weighted and mmse reuse the combined matrix: same frames, other weights
+            "reduction": (["single", config.control.band] if config.control.scheme == "single"
+                          else ["summed"] if config.control.scheme == "summed" else ["all"]),
             "pushpull_nm": config.control.pushpull_nm,
             "precision": config.numerics.precision,
         }

@@ -161,10 +161,22 @@ def cmd_sweep(args) -> int:
     for item in args.param or []:
         key, _, values = item.partition("=")
         grid[key] = [yaml.safe_load(v) for v in values.split(",")]
+    variants = {}
+    for item in args.variant or []:
+        name, _, body = item.partition(":")
+        if not body:
+            raise ConfigError(item, "a variant looks like NAME:key=value;key=value")
+        variants[name] = _parse_overrides([p for p in body.split(";") if p])
     table = run_sweep(
         args.config, grid, seeds=args.seeds, out_dir=Path(args.out), frames=args.frames,
-        scheduler=args.scheduler, progress=lambda line: print(line, file=sys.stderr),
+        variants=variants, scheduler=args.scheduler,
+        progress=lambda line: print(line, file=sys.stderr),
     )
+    if not args.no_figures:
+        from soapy_pwfs.analysis.sweep_figures import plot_sweep
+
+        for path in plot_sweep(Path(args.out)):
+            print(f"figure: {path}", file=sys.stderr)
     print(f"wrote {len(table)} rows to {Path(args.out) / 'results.csv'}")
     return 0
 
@@ -223,7 +235,11 @@ def build_parser() -> argparse.ArgumentParser:
     with_config(p)
     p.add_argument("--param", action="append", metavar="KEY=V1,V2,...",
                    help="grid axis, e.g. --param photometry.magnitude=8,10,12")
+    p.add_argument("--variant", action="append", metavar="NAME:KEY=V;KEY=V",
+                   help="a named set of overrides, e.g. 'single-500:control.scheme=single;"
+                        "control.band=0' (repeat for several)")
     p.add_argument("--seeds", type=int, default=4, help="atmospheres per grid point")
+    p.add_argument("--no-figures", action="store_true", help="skip the sweep figure")
     p.add_argument("--frames", type=int, help="frames per run")
     p.add_argument("--out", required=True, help="sweep folder (resumed if it exists)")
     p.add_argument("--scheduler", default="serial",

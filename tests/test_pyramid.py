@@ -137,6 +137,20 @@ def test_shifted_mask_agrees_with_direct_model_and_converges_with_focal_sampling
     assert differences[1] < 0.5 * differences[0]
 
 
+def test_separable_propagation_equals_two_dimensional_ffts(backend):
+    """The row/column split with shared row stages is an exact rewrite, not a model."""
+    from soapy_pwfs.optics import PolychromaticPyramid
+
+    g = make_geometry(20, 2, 4)
+    rng = np.random.default_rng(11)
+    opds = 60.0 * rng.standard_normal((3, g.n_phase, g.n_phase))
+    ref = PolychromaticPyramid([500.0, 1700.0], D, 0.08, g, backend=backend,
+                               method="shifted_mask").intensities(opds)
+    fast = PolychromaticPyramid([500.0, 1700.0], D, 0.08, g, backend=backend,
+                                method="separable", chunk_bytes=2**18).intensities(opds)
+    assert np.allclose(fast, ref, rtol=1e-10, atol=1e-15)
+
+
 def test_slopes_converge_with_modulation_points(geometry, backend):
     rng = np.random.default_rng(0)
     n = geometry.n_phase

@@ -91,8 +91,9 @@ class WFSConfig:
         0.5, "Minimum illuminated fraction of a detector pixel to use it.", "", gt=0, le=1
     )
     method: str = spec(
-        "shifted_mask", "Propagation: shifted_mask (fast) or direct (reference).", "",
-        choices=("shifted_mask", "direct")
+        "separable", "Propagation: separable (fastest), shifted_mask (same result, one 2-D "
+        "FFT per point) or direct (the paper's tilted pupil, reference).", "",
+        choices=("separable", "shifted_mask", "direct")
     )
 
 

@@ -122,17 +122,22 @@ class FFTBackend:
         lib = "pyfftw" if self.use_pyfftw else "scipy.fft"
         return f"{lib}/{self.precision}/{self.threads} threads"
 
-    def plan(self, shape: tuple[int, ...], forward: bool) -> InPlaceFFT:
-        """Return the cached in-place plan for ``shape`` (batch axes first)."""
-        key = (tuple(int(s) for s in shape), bool(forward))
+    def plan(
+        self, shape: tuple[int, ...], forward: bool, axes: tuple[int, ...] = (-2, -1)
+    ) -> InPlaceFFT:
+        """Return the cached in-place plan for ``shape`` (batch axes first).
+
+        ``axes`` selects a 2-D transform (default) or 1-D transforms along one axis.
+        """
+        key = (tuple(int(s) for s in shape), bool(forward), tuple(axes))
         cached = self._plans.get(key)
         if cached is not None:
             return cached
-        made = self._make_plan(key[0], forward)
+        made = self._make_plan(key[0], forward, tuple(axes))
         self._plans[key] = made
         return made
 
-    def _make_plan(self, shape: tuple[int, ...], forward: bool) -> InPlaceFFT:
+    def _make_plan(self, shape: tuple[int, ...], forward: bool, axes: tuple[int, ...]) -> InPlaceFFT:
         dtype = self.complex_dtype
         if self.use_pyfftw:
             buffer = pyfftw.empty_aligned(shape, dtype=dtype)
@@ -140,7 +145,7 @@ class FFTBackend:
             fftw = pyfftw.FFTW(
                 buffer,
                 buffer,
-                axes=(-2, -1),
+                axes=axes,
                 direction="FFTW_FORWARD" if forward else "FFTW_BACKWARD",
                 flags=(_PLANNER_FLAGS[self.planner], "FFTW_DESTROY_INPUT"),
                 threads=self.threads,
@@ -150,12 +155,13 @@ class FFTBackend:
             return InPlaceFFT(buffer, fftw.execute)
         buffer = np.zeros(shape, dtype=dtype)
         workers = self.threads
-        transform = scipy.fft.fft2 if forward else scipy.fft.ifft2
+        transform = scipy.fft.fftn if forward else scipy.fft.ifftn
         # norm="backward" leaves the forward transform unscaled, "forward" the inverse.
         norm = "backward" if forward else "forward"
 
         def execute() -> None:
-            buffer[...] = transform(buffer, norm=norm, workers=workers, overwrite_x=True)
+            buffer[...] = transform(buffer, axes=axes, norm=norm, workers=workers,
+                                    overwrite_x=True)
 
         return InPlaceFFT(buffer, execute)
 

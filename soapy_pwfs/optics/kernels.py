@@ -62,6 +62,45 @@ def accumulate_intensity(
                 ay[x] += v.real * v.real + v.imag * v.imag
 
 
+@numba.njit(cache=True, fastmath=True, nogil=True)
+def fill_row_masked(
+    fields: np.ndarray, item_field: np.ndarray, item_group: np.ndarray, mask_x: np.ndarray,
+    out: np.ndarray, count: int,
+) -> None:  # pragma: no cover - compiled; tested through the propagation it serves
+    """out[i] = fields[item_field[i]] * mask_x[item_group[i]][None, :]."""
+    ny = out.shape[1]
+    nx = out.shape[2]
+    for i in range(count):
+        f = fields[item_field[i]]
+        ax = mask_x[item_group[i]]
+        o = out[i]
+        for y in range(ny):
+            fy = f[y]
+            oy = o[y]
+            for x in range(nx):
+                oy[x] = fy[x] * ax[x]
+
+
+@numba.njit(cache=True, fastmath=True, nogil=True)
+def fill_column_masked(
+    rows: np.ndarray, item_source: np.ndarray, item_point: np.ndarray, mask_y: np.ndarray,
+    out: np.ndarray, count: int,
+) -> None:  # pragma: no cover - compiled; tested through the propagation it serves
+    """out[j] = rows[item_source[j]] * mask_y[item_point[j]][:, None]."""
+    ny = out.shape[1]
+    nx = out.shape[2]
+    for j in range(count):
+        r = rows[item_source[j]]
+        by = mask_y[item_point[j]]
+        o = out[j]
+        for y in range(ny):
+            b = by[y]
+            ry = r[y]
+            oy = o[y]
+            for x in range(nx):
+                oy[x] = ry[x] * b
+
+
 def fill_masked_fields_numpy(fields, item_field, item_point, mask_x, mask_y, out, count):
     """NumPy twin of :func:`fill_masked_fields`."""
     sel = slice(0, count)

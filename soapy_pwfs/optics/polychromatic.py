@@ -53,7 +53,7 @@ class PolychromaticPyramid:
         central_obstruction: float = 0.0,
         n_modulation_points: int | Sequence[int] | None = None,
         backend: FFTBackend | None = None,
-        method: Method = "shifted_mask",
+        method: Method = "separable",
         kernels: str = "numba",
         chunk_bytes: int = DEFAULT_CHUNK_BYTES,
     ) -> None:

@@ -16,6 +16,12 @@ serves every modulation point, and each point costs one inverse FFT; all bands a
 points go through one batched plan (DESIGN section 4). ``method="direct"`` keeps the
 paper's literal tilt-the-pupil model as a reference.
 
+``method="separable"`` (the default) computes exactly the same thing faster. The mask
+is separable, ``M(v) = M_y(v_y) M_x(v_x)``, so the inverse 2-D FFT of ``F M`` is a row
+transform of ``F M_x`` followed by a column transform after multiplying row ``y`` by
+``M_y(v_y)``. Points at angles ``theta`` and ``-theta`` have the same ``m_x``: they share
+the row stage, which removes about a quarter of the FFT work.
+
 Conventions. Focal samples are taken at half-integer frequencies, so the pyramid apex
 falls between four pixels and no sample sits on an edge of the mask. The face seen by
 focal coordinates with ``v_x > 0, v_y > 0`` images its pupil at ``(+s, +s)`` from the
@@ -42,7 +48,7 @@ from soapy_pwfs.optics.geometry import (
 )
 from soapy_pwfs.optics.kernels import KERNELS
 
-Method = Literal["shifted_mask", "direct"]
+Method = Literal["shifted_mask", "separable", "direct"]
 
 #: Focal-field margin kept free outside the modulation circle, lambda/D: the PSF core
 #: and its first rings must stay on the pyramid for every modulation point.
@@ -97,8 +103,9 @@ class PyramidPropagator:
         Modulation points of each band.
     backend : FFTBackend
         FFT plans and precision.
-    method : {"shifted_mask", "direct"}
-        Fast shifted-mask model or the reference tilted-pupil model.
+    method : {"separable", "shifted_mask", "direct"}
+        Separable shifted-mask model (default), the same with 2-D FFTs, or the reference
+        tilted-pupil model.
     kernels : {"numba", "numpy"}
         Implementation of the fill/accumulate loops.
     chunk_bytes : int
@@ -113,7 +120,7 @@ class PyramidPropagator:
         modulation_lambda_over_d: Sequence[float],
         n_points: Sequence[int],
         backend: FFTBackend,
-        method: Method = "shifted_mask",
+        method: Method = "separable",
         kernels: str = "numba",
         chunk_bytes: int = DEFAULT_CHUNK_BYTES,
     ) -> None:
@@ -122,9 +129,10 @@ class PyramidPropagator:
             raise ParameterError(
                 "pupil", f"must be ({n}, {n}) to match the phase sampling (got {pupil.shape})"
             )
-        if method not in ("shifted_mask", "direct"):
+        if method not in ("shifted_mask", "separable", "direct"):
             raise ParameterError(
-                "method", f"must be 'shifted_mask' or 'direct' (got {method!r})"
+                "method",
+                f"must be 'separable', 'shifted_mask' or 'direct' (got {method!r})",
             )
         if kernels not in KERNELS:
             raise ParameterError("kernels", f"must be one of {sorted(KERNELS)} (got {kernels!r})")
@@ -165,7 +173,7 @@ class PyramidPropagator:
 
         v = _signed_half_frequencies(size)
         shift = geometry.pupil_shift_phase_px
-        if method == "shifted_mask":
+        if method in ("shifted_mask", "separable"):
             vy = v[None, :] + self.points_px[:, 0:1]
             vx = v[None, :] + self.points_px[:, 1:2]
         else:  # the pupil is tilted instead; the mask stays put
@@ -180,9 +188,82 @@ class PyramidPropagator:
             ) / size
             self._tilts = np.exp(1j * tilt[(slice(None), *self._pupil_slice)]).astype(cdt)
 
+        if method == "separable":
+            self._make_row_groups()
+        self._schedules: dict[int, list] = {}
+
         # |IFFT(FFT(E) mask)|^2 summed over the grid is size^4 sum|E|^2 per point.
         energy = float(np.sum(self._pupil_amplitude**2))
         self._norm = 1.0 / (self.n_points * size**4 * energy)
+
+    def _make_row_groups(self) -> None:
+        """Group the points of each band that share m_x (they share the row stage)."""
+        index: dict[tuple[int, float], int] = {}
+        group_of_point = np.empty(len(self.points_px), dtype=np.int64)
+        first = []
+        for p, (band, mx) in enumerate(zip(self.band_of_point, self.points_px[:, 1], strict=True)):
+            key = (int(band), round(float(mx), 9))
+            if key not in index:
+                index[key] = len(index)
+                first.append(p)
+            group_of_point[p] = index[key]
+        self._group_of_point = group_of_point
+        self._group_band = self.band_of_point[first]
+        self._group_mask_x = np.ascontiguousarray(self._mask_x[first])
+        self._group_points = [np.flatnonzero(group_of_point == g) for g in range(len(first))]
+
+    def _separable_schedule(self, n_opd: int) -> list:
+        """Chunks of (row items, column items) for ``n_opd`` OPDs, cached."""
+        cached = self._schedules.get(n_opd)
+        if cached is not None:
+            return cached
+        item_bytes = self.fft_size**2 * np.dtype(self.backend.complex_dtype).itemsize
+        max_items = max(2, self.chunk_bytes // item_bytes)
+        chunks, rows, cols = [], [], []
+
+        def close() -> None:
+            if rows:
+                r = np.array(rows, dtype=np.int64)
+                c = np.array(cols, dtype=np.int64)
+                chunks.append((r[:, 0].copy(), r[:, 1].copy(), c[:, 0].copy(), c[:, 1].copy(),
+                               c[:, 2].copy()))
+                rows.clear()
+                cols.clear()
+
+        for i in range(n_opd):
+            for g, members in enumerate(self._group_points):
+                field = i * self.n_bands + int(self._group_band[g])
+                if rows and len(cols) + len(members) > max_items:
+                    close()
+                for p in members:
+                    cols.append((len(rows), p, field))
+                rows.append((field, g))
+        close()
+        self._schedules[n_opd] = chunks
+        return chunks
+
+    def _propagate_separable(self, fields: np.ndarray, n_fields: int) -> np.ndarray:
+        from soapy_pwfs.optics.kernels import (
+            accumulate_intensity,
+            fill_column_masked,
+            fill_row_masked,
+        )
+
+        size = self.fft_size
+        intensity = np.zeros((n_fields, size, size), dtype=self.backend.real_dtype)
+        for row_field, row_group, col_source, col_point, col_field in self._separable_schedule(
+            n_fields // self.n_bands
+        ):
+            row_plan = self.backend.plan((len(row_field), size, size), False, axes=(-1,))
+            col_plan = self.backend.plan((len(col_point), size, size), False, axes=(-2,))
+            fill_row_masked(fields, row_field, row_group, self._group_mask_x,
+                            row_plan.buffer, len(row_field))
+            row_plan.execute()
+            fill_column_masked(row_plan.buffer, col_source, col_point, self._mask_y,
+                               col_plan.buffer, len(col_point))
+            col_plan.execute()
+            accumulate_intensity(col_plan.buffer, col_field, len(col_field), intensity)
+        return intensity
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -255,6 +336,8 @@ class PyramidPropagator:
                 phase = screen * self._phase_per_nm[band]
                 fields[i * self.n_bands + band, rows, cols] = self._pupil_ramp * np.exp(1j * phase)
         forward.execute()
+        if self.method == "separable":
+            return self._propagate_separable(fields, n_fields)
 
         # Every (field, modulation point) pair is one inverse FFT.
         field_index = np.repeat(np.arange(n_fields), self.n_points[np.tile(np.arange(self.n_bands), len(opd))])
@@ -275,7 +358,7 @@ class PyramidPropagator:
                        inverse.buffer, hi - lo)
             inverse.execute()
             self._accumulate(inverse.buffer, f_idx, hi - lo, intensity)
-        return intensity.astype(float)
+        return intensity
 
     def _propagate_direct(self, opd: np.ndarray) -> np.ndarray:
         """Reference model: one tilted pupil, one forward and one inverse FFT per point."""
@@ -341,8 +424,8 @@ class Pyramid:
         Default :func:`default_modulation_points` (<= 1 lambda/D spacing on the circle).
     backend : FFTBackend, optional
         Shared FFT plans; default single precision with pyfftw.
-    method : {"shifted_mask", "direct"}
-        Fast model (default) or the reference tilted-pupil model.
+    method : {"separable", "shifted_mask", "direct"}
+        Fast models (identical results) or the reference tilted-pupil model.
     kernels : {"numba", "numpy"}
         Implementation of the inner loops.
     """
@@ -357,7 +440,7 @@ class Pyramid:
         central_obstruction: float = 0.0,
         n_modulation_points: int | None = None,
         backend: FFTBackend | None = None,
-        method: Method = "shifted_mask",
+        method: Method = "separable",
         kernels: str = "numba",
         chunk_bytes: int = DEFAULT_CHUNK_BYTES,
     ) -> None:

@@ -1,0 +1,255 @@
+"""Speed and memory benchmarks (``soapy_pwfs bench``); never timed in unit tests.
+
+Each case runs in its own subprocess so its peak memory (``ru_maxrss``) is its own and
+the FFT plans and caches of one case do not help the next. Per case:
+
+- ``wfs_frame_ms``: one noiseless modulated frame of every band (median of repeats);
+- ``fft_floor_ms``: the same batched inverse FFTs alone (same plan sizes, same run);
+- ``ratio``: frame time / floor, and time per modulation point;
+- ``peak_rss_mib``: peak resident memory of the case's process.
+
+The closed-loop case builds the paper's configuration with an empty cache (set-up
+times) and runs frames (seconds per frame). With ``--peers`` the peer timing scripts in
+``../shared/peers`` run in the same session, in their own virtual environment
+(``.peers``), so their numbers and ours come from one machine state.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+Report = Callable[[str], None]
+
+#: (detector pupil px, oversampling) of the sampling sweep: 80, 200 and 500 phase px.
+SAMPLINGS = ((40, 2), (100, 2), (250, 2))
+BAND_SETS = {1: (1700.0,), 2: (500.0, 1700.0), 5: (500.0, 800.0, 1100.0, 1400.0, 1700.0)}
+
+
+def _median_ms(func, repeats: int) -> float:
+    func()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        func()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def wfs_case(detector_pupil_px: int, oversampling: int, wavelengths_nm, repeats: int,
+             points=None, precision: str = "single") -> dict:
+    """Time one noiseless frame of a polychromatic pyramid and its FFT floor."""
+    from soapy_pwfs.optics import PolychromaticPyramid, make_geometry
+    from soapy_pwfs.optics.fft import FFTBackend
+    from soapy_pwfs.threads import single_threaded_blas
+
+    geometry = make_geometry(detector_pupil_px, oversampling, 4)
+    backend = FFTBackend(precision=precision)
+    t0 = time.perf_counter()
+    pyramid = PolychromaticPyramid(list(wavelengths_nm), 8.0, 0.08, geometry,
+                                   central_obstruction=0.14, n_modulation_points=points,
+                                   backend=backend)
+    rng = np.random.default_rng(0)
+    opd = 50.0 * rng.standard_normal((geometry.n_phase, geometry.n_phase))
+    with single_threaded_blas():
+        pyramid.intensity(opd)  # plans and JIT
+        setup_s = time.perf_counter() - t0
+        frame_ms = _median_ms(lambda: pyramid.intensity(opd), repeats)
+        prop = pyramid.propagator
+        n_items = int(prop.n_points.sum())
+        per_chunk = prop._items_per_chunk(n_items)
+        n_chunks = -(-n_items // per_chunk)
+        inverse = backend.plan((per_chunk, geometry.fft_size, geometry.fft_size), forward=False)
+
+        def floor() -> None:
+            for _ in range(n_chunks):
+                inverse.execute()
+
+        floor_ms = _median_ms(floor, repeats)
+    return {
+        "case": "wfs",
+        "detector_pupil_px": detector_pupil_px,
+        "phase_px": geometry.n_phase,
+        "fft_size": geometry.fft_size,
+        "bands_nm": list(wavelengths_nm),
+        "points": [int(p) for p in prop.n_points],
+        "precision": precision,
+        "threads": backend.threads,
+        "fft": backend.name,
+        "wfs_frame_ms": frame_ms,
+        "fft_floor_ms": floor_ms,
+        "floor_transforms": n_chunks * per_chunk,
+        "ms_per_point": frame_ms / n_items,
+        "floor_ms_per_point": floor_ms / (n_chunks * per_chunk),
+        "ratio_to_floor": frame_ms / floor_ms,
+        "setup_s": setup_s,
+        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+
+
+def loop_case(config_path: str, frames: int) -> dict:
+    """Set-up times (empty cache) and seconds per closed-loop frame of a configuration."""
+    from soapy_pwfs.config import load_config
+    from soapy_pwfs.loop import Simulation
+
+    with tempfile.TemporaryDirectory() as cache:
+        config = load_config(config_path, {"loop.frames": frames,
+                                           "loop.burn_in_frames": frames // 5})
+        t0 = time.perf_counter()
+        sim = Simulation(config, cache_dir=Path(cache))
+        build_s = time.perf_counter() - t0
+        sim.run(frames=5)
+        result = sim.run()
+    return {
+        "case": "loop",
+        "config": config_path,
+        "bands_nm": list(config.wfs.wavelengths_nm),
+        "n_modes": config.dm.n_modes,
+        "build_s": build_s,
+        "setup_s": sim.components.timings_s,
+        "seconds_per_frame": result.seconds_per_frame,
+        "frames": frames,
+        "long_exposure_strehl": result.long_exposure_strehl,
+        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+
+
+def _subprocess_case(kind: str, payload: dict, report: Report) -> dict:
+    code = (
+        "import json,sys; from soapy_pwfs import bench; "
+        f"print(json.dumps(bench.{kind}(**json.loads(sys.argv[1]))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code, json.dumps(payload)],
+                         capture_output=True, text=True, timeout=3600)
+    if out.returncode != 0:
+        report(f"  case failed: {out.stderr.strip().splitlines()[-1:]}")
+        return {"case": kind, "error": out.stderr[-2000:], **payload}
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _peer_cases(report: Report) -> list[dict]:
+    root = Path(__file__).resolve().parents[1]
+    python = root / ".peers" / "bin" / "python"
+    scripts = root.parent / "shared" / "peers"
+    results = []
+    if not python.exists() or not scripts.exists():
+        report("  peers: no .peers venv or ../shared/peers; skipped (see shared/peers/README.md)")
+        return results
+    for name in ("time_oopao.py", "time_specula.py", "time_hcipy.py"):
+        report(f"  peer {name}")
+        env = {**os.environ, "RES": "80", "NREP": "15"}
+        out = subprocess.run([str(python), str(scripts / name)], capture_output=True,
+                             text=True, env=env, timeout=1800)
+        for line in out.stdout.splitlines():
+            line = line.strip()
+            if line.startswith("{"):
+                results.append({"case": "peer", **json.loads(line)})
+    return results
+
+
+def machine_info() -> dict:
+    """What produced the numbers."""
+    info = {"machine": platform.machine(), "processor": platform.processor(),
+            "cpus": os.cpu_count(), "python": platform.python_version()}
+    try:
+        with open("/proc/cpuinfo") as handle:
+            for line in handle:
+                if line.startswith("model name"):
+                    info["cpu_model"] = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return info
+
+
+def summarise(cases: list[dict]) -> dict:
+    """The figures the issues ask for, as ratios within this run."""
+    wfs = [c for c in cases if c.get("case") == "wfs" and "error" not in c]
+    summary: dict = {}
+    paper = [c for c in wfs if c["phase_px"] == 80 and len(c["bands_nm"]) == 2]
+    for c in paper:
+        key = "paper_2band_" + "+".join(str(p) for p in c["points"]) + "_points"
+        summary[key] = {"wfs_frame_ms": round(c["wfs_frame_ms"], 2),
+                        "ratio_to_fft_floor": round(c["ratio_to_floor"], 3),
+                        "ms_per_point": round(c["ms_per_point"], 4)}
+    peers = [c for c in cases if c.get("case") == "peer"]
+    ours = next((c for c in paper if c["points"] == [40, 16]), None) or (paper[0] if paper else None)
+    if ours and peers:
+        oopao = [p for p in peers if p.get("code") == "OOPAO" and p.get("points_choice") == "default"]
+        specula = [p for p in peers if p.get("code") == "SPECULA" and "PolyCrom" in str(p.get("object"))]
+        if oopao:
+            both = sum(p.get("t_prop_ms", p.get("t_frame_ms", 0)) for p in oopao)
+            summary["speedup_vs_oopao_both_bands"] = round(both / ours["wfs_frame_ms"], 2)
+        if specula:
+            summary["speedup_vs_specula_polycrom"] = round(
+                min(p["t_frame_ms"] for p in specula) / ours["wfs_frame_ms"], 2)
+    scaling = sorted((c for c in wfs if len(c["bands_nm"]) == 2 and c["points"] != [40, 16]),
+                     key=lambda c: c["phase_px"])
+    if len(scaling) > 1:
+        base = scaling[0]
+        summary["scaling_2band"] = [
+            {"phase_px": c["phase_px"], "fft": c["fft_size"], "frame_ms": round(c["wfs_frame_ms"], 1),
+             "relative": round(c["wfs_frame_ms"] / base["wfs_frame_ms"], 2),
+             "n2logn_relative": round((c["fft_size"] ** 2 * np.log(c["fft_size"]))
+                                      / (base["fft_size"] ** 2 * np.log(base["fft_size"])), 2),
+             "peak_rss_mib": round(c["peak_rss_mib"], 0)}
+            for c in scaling]
+    for c in cases:
+        if c.get("case") == "loop" and "error" not in c:
+            summary["closed_loop_" + "+".join(f"{w:g}" for w in c["bands_nm"])] = {
+                "seconds_per_frame": round(c["seconds_per_frame"], 4),
+                "interaction_matrix_s": round(c["setup_s"]["interaction_matrix_s"], 1),
+                "kl_basis_s": round(c["setup_s"]["kl_basis_s"], 1),
+                "strehl": round(c["long_exposure_strehl"], 3),
+            }
+    return summary
+
+
+def run_benchmarks(config: str | None = None, quick: bool = False,
+                   out: str | Path = "benchmarks/results/bench.json", peers: bool = False,
+                   report: Report | None = None) -> dict:
+    """Run the benchmark suite and write its JSON result."""
+    report = report or (lambda line: None)
+    repeats = 7 if quick else 15
+    cases: list[dict] = []
+    samplings = SAMPLINGS[:1] if quick else SAMPLINGS
+    for n_det, k in samplings:
+        for n_bands in ((1, 2) if quick else (1, 2, 5)):
+            if n_det == 250 and n_bands == 5:
+                continue  # minutes per frame and nothing new: cost is linear in points
+            report(f"wfs: {n_det} px pupils, {n_bands} band(s)")
+            reps = repeats if n_det <= 40 else max(3, repeats // 5)
+            cases.append(_subprocess_case("wfs_case", {
+                "detector_pupil_px": n_det, "oversampling": k,
+                "wavelengths_nm": list(BAND_SETS[n_bands]), "repeats": reps}, report))
+    report("wfs: paper geometry, 16 + 40 points (the peers' counts)")
+    cases.append(_subprocess_case("wfs_case", {
+        "detector_pupil_px": 40, "oversampling": 2, "wavelengths_nm": [500.0, 1700.0],
+        "repeats": repeats, "points": [40, 16]}, report))
+    root = Path(__file__).resolve().parents[1]
+    for path in ([config] if config else [str(root / "conf" / "pwfs_1700.yaml"),
+                                          str(root / "conf" / "mkid_500_1700.yaml")]):
+        if quick and config is None and "mkid" not in path:
+            continue
+        report(f"closed loop: {path}")
+        cases.append(_subprocess_case("loop_case", {"config_path": path,
+                                                    "frames": 100 if quick else 300}, report))
+    if peers:
+        cases += _peer_cases(report)
+    result = {"machine": machine_info(), "quick": quick, "cases": cases,
+              "summary": summarise(cases), "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1, default=str) + "\n")
+    report(f"wrote {out}")
+    return result

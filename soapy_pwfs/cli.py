@@ -1,4 +1,4 @@
-"""Command line: ``soapy_pwfs run | info | bench | sweep | cache``.
+"""Command line: ``soapy_pwfs run | info | bench | sweep | plot | cache``.
 
 Only this module prints. Configuration and parameter errors end the program with one
 line on stderr naming the key, and exit status 2, without a traceback.
@@ -181,6 +181,18 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_plot(args) -> int:
+    """Compare run folders on one figure."""
+    from soapy_pwfs.analysis.figures import compare_runs
+
+    for run in args.runs:
+        if not (Path(run) / "telemetry.npz").exists():
+            raise ConfigError(run, "is not a run folder (no telemetry.npz)")
+    path = compare_runs([Path(r) for r in args.runs], Path(args.out), smooth=args.smooth)
+    print(f"wrote {path}")
+    return 0
+
+
 def cmd_cache(args) -> int:
     """Show or clear the set-up cache."""
     import shutil
@@ -245,6 +257,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", default="serial",
                    help="serial, processes, or a Dask scheduler address (tcp://host:8786)")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("plot", help="compare run folders (residual and Strehl vs frame)")
+    p.add_argument("runs", nargs="+", help="run folders written by soapy_pwfs run")
+    p.add_argument("--out", default="comparison.png", help="PNG file")
+    p.add_argument("--smooth", type=int, default=50, help="running mean, frames")
+    p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("cache", help="show or clear the set-up cache")
     p.add_argument("--clear", action="store_true")

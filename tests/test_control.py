@@ -101,3 +101,31 @@ def test_dead_pixels_leave_the_valid_map_and_the_interaction_matrix():
     # dead pixels record nothing, whatever the light
     frames, _ = c.sensor.measure(np.zeros((geometry.n_phase,) * 2), np.random.default_rng(0))
     assert np.all(frames[:, ~c.detector.alive_mask] == 0)
+
+
+def test_noise_weighted_reconstructor_propagates_less_noise(two_band):
+    """Gauss-Markov: with the slope noise covariance Cn, the weighted least-squares
+    reconstructor has the smallest noise propagation trace(R Cn R^T) of all unbiased
+    ones; the plain pseudo-inverse must not beat it."""
+    c = two_band
+    sensor = c.sensor
+    variance = sensor.slope_noise_variance()
+    # make the bands very unequal so weighting matters
+    variance = variance * np.where(np.arange(len(variance)) < len(variance) // 2, 1.0, 30.0)
+    plain = svd_control_matrix(c.interaction).matrix
+    weighted = svd_control_matrix(c.interaction, row_weights=1 / np.sqrt(variance)).matrix
+    noise = lambda r: float(np.sum(r**2 * variance[None, :]))  # noqa: E731
+    assert noise(weighted) < 0.9 * noise(plain)
+    # both are unbiased on the controlled space
+    eye = np.eye(c.interaction.shape[1])
+    assert np.allclose(weighted @ c.interaction, eye, atol=1e-6)
+    assert np.allclose(plain @ c.interaction, eye, atol=1e-6)
+
+
+def test_mmse_scheme_builds_and_shrinks_noisy_modes():
+    cfg = config_from_dict(small(control={"scheme": "mmse"}, dm={"n_modes": 15},
+                                 photometry={"magnitude": 14.0}, numerics={"cache": False}))
+    c = build(cfg)
+    gain = np.diag(c.control.matrix @ c.interaction)
+    # a minimum-variance reconstructor shrinks each mode's gain below 1 at low flux
+    assert np.all(gain < 1.0) and np.all(gain > 0.0)

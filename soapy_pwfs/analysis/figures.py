@@ -87,3 +87,34 @@ def run_figures(out_dir: Path, components, result) -> list[Path]:
     paths.append(out_dir / "singular_values.png")
     _save(fig, paths[-1])
     return paths
+
+
+def compare_runs(run_dirs: list[Path], out: Path, smooth: int = 50) -> Path:
+    """Residual RMS and Strehl against frame for several run folders on one figure."""
+    import json
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    kernel = np.ones(smooth) / smooth
+    for run in run_dirs:
+        run = Path(run)
+        with np.load(run / "telemetry.npz") as data:
+            rms, strehl = data["residual_rms_nm"], data["strehl"]
+        summary = json.loads((run / "summary.json").read_text())
+        label = f"{run.name} (S={summary['long_exposure_strehl']:.3f})"
+        frames = np.arange(len(rms))
+        if len(rms) > 2 * smooth:
+            ax1.plot(frames[smooth - 1:], np.convolve(rms, kernel, "valid"), label=label)
+            ax2.plot(frames[smooth - 1:], np.convolve(strehl, kernel, "valid"), label=label)
+        else:
+            ax1.plot(frames, rms, label=label)
+            ax2.plot(frames, strehl, label=label)
+    ax1.set_yscale("log")
+    ax1.set_ylabel(f"residual RMS [nm] ({smooth}-frame mean)")
+    ax2.set_ylabel("Strehl")
+    ax2.set_xlabel("frame")
+    ax2.set_ylim(0, 1)
+    ax1.legend(fontsize=8)
+    ax1.grid(alpha=0.3)
+    ax2.grid(alpha=0.3)
+    _save(fig, Path(out))
+    return Path(out)

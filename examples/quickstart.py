@@ -28,13 +28,20 @@ interaction = sensor.interaction_matrix(dm.opd_nm, dm.n_modes, amplitude_nm=10.0
 control = svd_control_matrix(interaction)  # no truncation: see docs/model_choices.md
 
 rng = np.random.default_rng(1)
-atmosphere = Atmosphere(geometry.n_phase, D / geometry.n_phase, r0_500nm_m=0.12, L0_m=25.0,
-                        layers=[Layer(1.0, 10.0, 0.0)], frame_time_s=frame_time, rng=rng)
+atmosphere = Atmosphere(
+    geometry.n_phase,
+    D / geometry.n_phase,
+    r0_500nm_m=0.12,
+    L0_m=25.0,
+    layers=[Layer(1.0, 10.0, 0.0)],
+    frame_time_s=frame_time,
+    rng=rng,
+)
 science = ScienceCamera(pupil, wavelength_nm=1650.0, burn_in_frames=30)
 integrator = Integrator(dm.n_modes, gain=0.6, delay_frames=1)
 
 commands = integrator.commands
-for frame in range(100):
+for _ in range(100):
     residual = atmosphere.next_opd_nm() - dm.opd_nm(commands)
     science.record(residual)
     _, slopes = sensor.measure(residual, rng)

@@ -7,10 +7,10 @@ The public face (nothing else is promised): :class:`Pyramid`,
 
 __version__ = "0.1.0"
 
-from soapy_pwfs.config import load_config  # noqa: E402
-from soapy_pwfs.detectors.mkid import MKIDDetector  # noqa: E402
-from soapy_pwfs.loop import Simulation  # noqa: E402
-from soapy_pwfs.optics.polychromatic import PolychromaticPyramid  # noqa: E402
-from soapy_pwfs.optics.pyramid import Pyramid  # noqa: E402
+from soapy_pwfs.config import load_config
+from soapy_pwfs.detectors.mkid import MKIDDetector
+from soapy_pwfs.loop import Simulation
+from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
+from soapy_pwfs.optics.pyramid import Pyramid
 
 __all__ = ["MKIDDetector", "PolychromaticPyramid", "Pyramid", "Simulation", "load_config"]

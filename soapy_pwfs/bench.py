@@ -46,8 +46,14 @@ def _median_ms(func, repeats: int) -> float:
     return 1e3 * float(np.median(times))
 
 
-def wfs_case(detector_pupil_px: int, oversampling: int, wavelengths_nm, repeats: int,
-             points=None, precision: str = "single") -> dict:
+def wfs_case(
+    detector_pupil_px: int,
+    oversampling: int,
+    wavelengths_nm,
+    repeats: int,
+    points=None,
+    precision: str = "single",
+) -> dict:
     """Time one noiseless frame of a polychromatic pyramid and its FFT floor."""
     from soapy_pwfs.optics import PolychromaticPyramid, make_geometry
     from soapy_pwfs.optics.fft import FFTBackend
@@ -56,9 +62,15 @@ def wfs_case(detector_pupil_px: int, oversampling: int, wavelengths_nm, repeats:
     geometry = make_geometry(detector_pupil_px, oversampling, 4)
     backend = FFTBackend(precision=precision)
     t0 = time.perf_counter()
-    pyramid = PolychromaticPyramid(list(wavelengths_nm), 8.0, 0.08, geometry,
-                                   central_obstruction=0.14, n_modulation_points=points,
-                                   backend=backend)
+    pyramid = PolychromaticPyramid(
+        list(wavelengths_nm),
+        8.0,
+        0.08,
+        geometry,
+        central_obstruction=0.14,
+        n_modulation_points=points,
+        backend=backend,
+    )
     rng = np.random.default_rng(0)
     opd = 50.0 * rng.standard_normal((geometry.n_phase, geometry.n_phase))
     with single_threaded_blas():
@@ -103,8 +115,9 @@ def loop_case(config_path: str, frames: int) -> dict:
     from soapy_pwfs.loop import Simulation
 
     with tempfile.TemporaryDirectory() as cache:
-        config = load_config(config_path, {"loop.frames": frames,
-                                           "loop.burn_in_frames": frames // 5})
+        config = load_config(
+            config_path, {"loop.frames": frames, "loop.burn_in_frames": frames // 5}
+        )
         t0 = time.perf_counter()
         sim = Simulation(config, cache_dir=Path(cache))
         build_s = time.perf_counter() - t0
@@ -129,8 +142,12 @@ def _subprocess_case(kind: str, payload: dict, report: Report) -> dict:
         "import json,sys; from soapy_pwfs import bench; "
         f"print(json.dumps(bench.{kind}(**json.loads(sys.argv[1]))))"
     )
-    out = subprocess.run([sys.executable, "-c", code, json.dumps(payload)],
-                         capture_output=True, text=True, timeout=3600)
+    out = subprocess.run(
+        [sys.executable, "-c", code, json.dumps(payload)],
+        capture_output=True,
+        text=True,
+        timeout=3600,
+    )
     if out.returncode != 0:
         report(f"  case failed: {out.stderr.strip().splitlines()[-1:]}")
         return {"case": kind, "error": out.stderr[-2000:], **payload}
@@ -148,8 +165,13 @@ def _peer_cases(report: Report) -> list[dict]:
     for name in ("time_oopao.py", "time_specula.py", "time_hcipy.py"):
         report(f"  peer {name}")
         env = {**os.environ, "RES": "80", "NREP": "15"}
-        out = subprocess.run([str(python), str(scripts / name)], capture_output=True,
-                             text=True, env=env, timeout=1800)
+        out = subprocess.run(
+            [str(python), str(scripts / name)],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=1800,
+        )
         for line in out.stdout.splitlines():
             line = line.strip()
             if line.startswith("{"):
@@ -159,8 +181,12 @@ def _peer_cases(report: Report) -> list[dict]:
 
 def machine_info() -> dict:
     """What produced the numbers."""
-    info = {"machine": platform.machine(), "processor": platform.processor(),
-            "cpus": os.cpu_count(), "python": platform.python_version()}
+    info = {
+        "machine": platform.machine(),
+        "processor": platform.processor(),
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+    }
     try:
         with open("/proc/cpuinfo") as handle:
             for line in handle:
@@ -179,31 +205,50 @@ def summarise(cases: list[dict]) -> dict:
     paper = [c for c in wfs if c["phase_px"] == 80 and len(c["bands_nm"]) == 2]
     for c in paper:
         key = "paper_2band_" + "+".join(str(p) for p in c["points"]) + "_points"
-        summary[key] = {"wfs_frame_ms": round(c["wfs_frame_ms"], 2),
-                        "ratio_to_fft_floor": round(c["ratio_to_floor"], 3),
-                        "ms_per_point": round(c["ms_per_point"], 4)}
+        summary[key] = {
+            "wfs_frame_ms": round(c["wfs_frame_ms"], 2),
+            "ratio_to_fft_floor": round(c["ratio_to_floor"], 3),
+            "ms_per_point": round(c["ms_per_point"], 4),
+        }
     peers = [c for c in cases if c.get("case") == "peer"]
-    ours = next((c for c in paper if c["points"] == [40, 16]), None) or (paper[0] if paper else None)
+    ours = next((c for c in paper if c["points"] == [40, 16]), None) or (
+        paper[0] if paper else None
+    )
     if ours and peers:
-        oopao = [p for p in peers if p.get("code") == "OOPAO" and p.get("points_choice") == "default"]
-        specula = [p for p in peers if p.get("code") == "SPECULA" and "PolyCrom" in str(p.get("object"))]
+        oopao = [
+            p for p in peers if p.get("code") == "OOPAO" and p.get("points_choice") == "default"
+        ]
+        specula = [
+            p for p in peers if p.get("code") == "SPECULA" and "PolyCrom" in str(p.get("object"))
+        ]
         if oopao:
             both = sum(p.get("t_prop_ms", p.get("t_frame_ms", 0)) for p in oopao)
             summary["speedup_vs_oopao_both_bands"] = round(both / ours["wfs_frame_ms"], 2)
         if specula:
             summary["speedup_vs_specula_polycrom"] = round(
-                min(p["t_frame_ms"] for p in specula) / ours["wfs_frame_ms"], 2)
-    scaling = sorted((c for c in wfs if len(c["bands_nm"]) == 2 and c["points"] != [40, 16]),
-                     key=lambda c: c["phase_px"])
+                min(p["t_frame_ms"] for p in specula) / ours["wfs_frame_ms"], 2
+            )
+    scaling = sorted(
+        (c for c in wfs if len(c["bands_nm"]) == 2 and c["points"] != [40, 16]),
+        key=lambda c: c["phase_px"],
+    )
     if len(scaling) > 1:
         base = scaling[0]
         summary["scaling_2band"] = [
-            {"phase_px": c["phase_px"], "fft": c["fft_size"], "frame_ms": round(c["wfs_frame_ms"], 1),
-             "relative": round(c["wfs_frame_ms"] / base["wfs_frame_ms"], 2),
-             "n2logn_relative": round((c["fft_size"] ** 2 * np.log(c["fft_size"]))
-                                      / (base["fft_size"] ** 2 * np.log(base["fft_size"])), 2),
-             "peak_rss_mib": round(c["peak_rss_mib"], 0)}
-            for c in scaling]
+            {
+                "phase_px": c["phase_px"],
+                "fft": c["fft_size"],
+                "frame_ms": round(c["wfs_frame_ms"], 1),
+                "relative": round(c["wfs_frame_ms"] / base["wfs_frame_ms"], 2),
+                "n2logn_relative": round(
+                    (c["fft_size"] ** 2 * np.log(c["fft_size"]))
+                    / (base["fft_size"] ** 2 * np.log(base["fft_size"])),
+                    2,
+                ),
+                "peak_rss_mib": round(c["peak_rss_mib"], 0),
+            }
+            for c in scaling
+        ]
     for c in cases:
         if c.get("case") == "loop" and "error" not in c:
             summary["closed_loop_" + "+".join(f"{w:g}" for w in c["bands_nm"])] = {
@@ -215,39 +260,73 @@ def summarise(cases: list[dict]) -> dict:
     return summary
 
 
-def run_benchmarks(config: str | None = None, quick: bool = False,
-                   out: str | Path = "benchmarks/results/bench.json", peers: bool = False,
-                   report: Report | None = None) -> dict:
+def run_benchmarks(
+    config: str | None = None,
+    quick: bool = False,
+    out: str | Path = "benchmarks/results/bench.json",
+    peers: bool = False,
+    report: Report | None = None,
+) -> dict:
     """Run the benchmark suite and write its JSON result."""
     report = report or (lambda line: None)
     repeats = 7 if quick else 15
     cases: list[dict] = []
     samplings = SAMPLINGS[:1] if quick else SAMPLINGS
     for n_det, k in samplings:
-        for n_bands in ((1, 2) if quick else (1, 2, 5)):
+        for n_bands in (1, 2) if quick else (1, 2, 5):
             if n_det == 250 and n_bands == 5:
                 continue  # minutes per frame and nothing new: cost is linear in points
             report(f"wfs: {n_det} px pupils, {n_bands} band(s)")
             reps = repeats if n_det <= 40 else max(3, repeats // 5)
-            cases.append(_subprocess_case("wfs_case", {
-                "detector_pupil_px": n_det, "oversampling": k,
-                "wavelengths_nm": list(BAND_SETS[n_bands]), "repeats": reps}, report))
+            cases.append(
+                _subprocess_case(
+                    "wfs_case",
+                    {
+                        "detector_pupil_px": n_det,
+                        "oversampling": k,
+                        "wavelengths_nm": list(BAND_SETS[n_bands]),
+                        "repeats": reps,
+                    },
+                    report,
+                )
+            )
     report("wfs: paper geometry, 16 + 40 points (the peers' counts)")
-    cases.append(_subprocess_case("wfs_case", {
-        "detector_pupil_px": 40, "oversampling": 2, "wavelengths_nm": [500.0, 1700.0],
-        "repeats": repeats, "points": [40, 16]}, report))
+    cases.append(
+        _subprocess_case(
+            "wfs_case",
+            {
+                "detector_pupil_px": 40,
+                "oversampling": 2,
+                "wavelengths_nm": [500.0, 1700.0],
+                "repeats": repeats,
+                "points": [40, 16],
+            },
+            report,
+        )
+    )
     root = Path(__file__).resolve().parents[1]
-    for path in ([config] if config else [str(root / "conf" / "pwfs_1700.yaml"),
-                                          str(root / "conf" / "mkid_500_1700.yaml")]):
+    for path in (
+        [config]
+        if config
+        else [str(root / "conf" / "pwfs_1700.yaml"), str(root / "conf" / "mkid_500_1700.yaml")]
+    ):
         if quick and config is None and "mkid" not in path:
             continue
         report(f"closed loop: {path}")
-        cases.append(_subprocess_case("loop_case", {"config_path": path,
-                                                    "frames": 100 if quick else 300}, report))
+        cases.append(
+            _subprocess_case(
+                "loop_case", {"config_path": path, "frames": 100 if quick else 300}, report
+            )
+        )
     if peers:
         cases += _peer_cases(report)
-    result = {"machine": machine_info(), "quick": quick, "cases": cases,
-              "summary": summarise(cases), "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+    result = {
+        "machine": machine_info(),
+        "quick": quick,
+        "cases": cases,
+        "summary": summarise(cases),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1, default=str) + "\n")

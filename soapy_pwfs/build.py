@@ -133,8 +133,9 @@ def build_detector(config: SimulationConfig, shape: tuple[int, int]):
     qe_value = qe[0] if len(qe) == 1 else list(qe)
     try:
         if det.type == "ccd":
-            return CCDDetector(shape, frame_time, read_noise_e=det.read_noise_e,
-                               quantum_efficiency=qe_value)
+            return CCDDetector(
+                shape, frame_time, read_noise_e=det.read_noise_e, quantum_efficiency=qe_value
+            )
         return MKIDDetector(
             shape,
             config.wfs.wavelengths_nm,
@@ -197,16 +198,26 @@ def calibration_key(config: SimulationConfig, photons: np.ndarray) -> str:
             "flux": np.round(flux, 10).tolist(),
             "dm": asdict(config.dm),
             # weighted and mmse reuse the combined matrix: same frames, other weights
-            "reduction": (["single", config.control.band] if config.control.scheme == "single"
-                          else ["summed"] if config.control.scheme == "summed" else ["all"]),
+            "reduction": (
+                ["single", config.control.band]
+                if config.control.scheme == "single"
+                else ["summed"]
+                if config.control.scheme == "summed"
+                else ["all"]
+            ),
             "pushpull_nm": config.control.pushpull_nm,
             "precision": config.numerics.precision,
         }
     )
 
 
-def build_control_matrix(config: SimulationConfig, sensor: PyramidSensor, dm: ModalDM,
-                         interaction: np.ndarray, kl_variance_nm2: np.ndarray | None) -> ControlMatrix:
+def build_control_matrix(
+    config: SimulationConfig,
+    sensor: PyramidSensor,
+    dm: ModalDM,
+    interaction: np.ndarray,
+    kl_variance_nm2: np.ndarray | None,
+) -> ControlMatrix:
     """Control matrix of the configured scheme."""
     ctl = config.control
     scheme = sensor.scheme
@@ -230,14 +241,18 @@ def kl_prior_variance_nm2(config: SimulationConfig, dm: ModalDM) -> np.ndarray:
     dx = config.telescope.diameter_m / n
     samples = []
     for _ in range(40):
-        screen = ft_phase_screen(config.atmosphere.r0_500nm_m, 2 * n, dx,
-                                 config.atmosphere.L0_m, 0.01, seed=rng)[:n, :n]
+        screen = ft_phase_screen(
+            config.atmosphere.r0_500nm_m, 2 * n, dx, config.atmosphere.L0_m, 0.01, seed=rng
+        )[:n, :n]
         samples.append(dm.project(screen * 500.0 / (2 * np.pi)))
     return np.var(np.array(samples), axis=0) + 1e-6
 
 
-def build(config: SimulationConfig, progress: ProgressCallback | None = None,
-          cache_dir: Path | None = None) -> Components:
+def build(
+    config: SimulationConfig,
+    progress: ProgressCallback | None = None,
+    cache_dir: Path | None = None,
+) -> Components:
     """Build every component, calibrating (or loading) the interaction matrix.
 
     Parameters
@@ -262,14 +277,25 @@ def build(config: SimulationConfig, progress: ProgressCallback | None = None,
     except ParameterError as exc:
         raise ConfigError(f"control.{exc.parameter}", exc.reason) from None
     sensor = PyramidSensor(
-        pyramid, detector, photons, scheme, config.wfs.normalisation,
-        config.wfs.valid_threshold, config.detector.photon_noise,
+        pyramid,
+        detector,
+        photons,
+        scheme,
+        config.wfs.normalisation,
+        config.wfs.valid_threshold,
+        config.detector.photon_noise,
     )
     timings["optics_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    kl_key = _hash({"v": __version__, "n": config.dm.n_modes, "px": pyramid.geometry.n_phase,
-                    "obs": config.telescope.central_obstruction})
+    kl_key = _hash(
+        {
+            "v": __version__,
+            "n": config.dm.n_modes,
+            "px": pyramid.geometry.n_phase,
+            "obs": config.telescope.central_obstruction,
+        }
+    )
     cached = cache.load("kl", kl_key)
     if cached is None:
         modes = make_kl_modes(config.dm.n_modes, pupil, config.telescope.central_obstruction)
@@ -307,7 +333,24 @@ def build(config: SimulationConfig, progress: ProgressCallback | None = None,
         np.random.default_rng([config.seed, 1]),
         interpolation_order=atm_cfg.interpolation_order,
     )
-    science = ScienceCamera(pupil, config.science.wavelength_nm, config.science.padding,
-                            config.loop.burn_in_frames, backend=pyramid.backend)
-    return Components(config, pupil, pyramid, detector, sensor, dm, atmosphere, science,
-                      interaction, control, photons, timings)
+    science = ScienceCamera(
+        pupil,
+        config.science.wavelength_nm,
+        config.science.padding,
+        config.loop.burn_in_frames,
+        backend=pyramid.backend,
+    )
+    return Components(
+        config,
+        pupil,
+        pyramid,
+        detector,
+        sensor,
+        dm,
+        atmosphere,
+        science,
+        interaction,
+        control,
+        photons,
+        timings,
+    )

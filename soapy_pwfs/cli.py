@@ -92,11 +92,16 @@ def cmd_info(args) -> int:
         f"{s['focal_field_lambda_over_d']:g} lambda/D across (every band)"
     )
     print(f"modulation: {config.wfs.modulation_arcsec:g} arcsec on sky")
-    print(f"{'band nm':>8} {'r0 m':>7} {'l/D mas':>8} {'mod l/D':>8} {'points':>6} "
-          f"{'photons/frame':>14} {'R':>6}")
+    print(
+        f"{'band nm':>8} {'r0 m':>7} {'l/D mas':>8} {'mod l/D':>8} {'points':>6} "
+        f"{'photons/frame':>14} {'R':>6}"
+    )
     for b in info["bands"]:
-        r = "inf" if b["resolving_power"] is None or b["resolving_power"] == float("inf") else (
-            f"{b['resolving_power']:.1f}")
+        r = (
+            "inf"
+            if b["resolving_power"] is None or b["resolving_power"] == float("inf")
+            else (f"{b['resolving_power']:.1f}")
+        )
         if config.detector.type == "ccd":
             r = "-"
         print(
@@ -107,12 +112,15 @@ def cmd_info(args) -> int:
     sci = info["science"]
     budget = info["fitting_error_budget"]
     print(
-        f"science: {sci['wavelength_nm']:g} nm, r0 {sci['r0_m']:.3f} m, D/r0 {sci['d_over_r0']:.1f}; "
+        f"science: {sci['wavelength_nm']:g} nm, r0 {sci['r0_m']:.3f} m, "
+        f"D/r0 {sci['d_over_r0']:.1f}; "
         f"{info['dm_modes']} KL modes: fitting {budget['fitting_rad2']:.3f} rad^2, servo "
         f"{budget['servo_rad2']:.3f} rad^2 -> Strehl ceiling {budget['strehl_expected']:.3f}"
     )
-    print(f"scheme: {config.control.scheme}, detector: {config.detector.type}, "
-          f"gain {config.control.gain:g}, delay {config.control.delay_frames} frame(s)")
+    print(
+        f"scheme: {config.control.scheme}, detector: {config.detector.type}, "
+        f"gain {config.control.gain:g}, delay {config.control.delay_frames} frame(s)"
+    )
     return 0
 
 
@@ -128,16 +136,26 @@ def cmd_run(args) -> int:
     print(f"soapy_pwfs run: {args.config} -> {out}", file=sys.stderr)
     t0 = time.perf_counter()
     sim = Simulation(config, progress=Progress("calibration (modes)"))
-    print(f"set-up {time.perf_counter() - t0:.1f} s "
-          f"({', '.join(f'{k} {v:.1f}' for k, v in sim.components.timings_s.items())})",
-          file=sys.stderr)
+    print(
+        f"set-up {time.perf_counter() - t0:.1f} s "
+        f"({', '.join(f'{k} {v:.1f}' for k, v in sim.components.timings_s.items())})",
+        file=sys.stderr,
+    )
     bar = Progress("closed loop (frames)")
     result = sim.run(on_frame=lambda k, n, s: bar(k + 1, n, f"Strehl {s:.3f}"))
-    write_run(out, sim.components, result, derived, figures=config.output.figures and not args.no_figures)
+    write_run(
+        out, sim.components, result, derived, figures=config.output.figures and not args.no_figures
+    )
     summary = result.summary(config.loop.burn_in_frames)
+    if result.interrupted:
+        print(
+            f"interrupted after {len(result.strehl)} frames: those frames are saved in {out}",
+            file=sys.stderr,
+        )
     print(
         f"long-exposure Strehl {summary['long_exposure_strehl']:.4f} at "
-        f"{config.science.wavelength_nm:g} nm, residual {summary['residual_rms_nm_mean']:.1f} nm RMS, "
+        f"{config.science.wavelength_nm:g} nm, residual "
+        f"{summary['residual_rms_nm_mean']:.1f} nm RMS, "
         f"{summary['seconds_per_frame'] * 1e3:.1f} ms/frame; wrote {out}"
     )
     return 0
@@ -147,8 +165,13 @@ def cmd_bench(args) -> int:
     """Run the benchmark suite."""
     from soapy_pwfs.bench import run_benchmarks
 
-    result = run_benchmarks(args.config, quick=args.quick, out=args.out, peers=args.peers,
-                            report=lambda line: print(line, file=sys.stderr))
+    result = run_benchmarks(
+        args.config,
+        quick=args.quick,
+        out=args.out,
+        peers=args.peers,
+        report=lambda line: print(line, file=sys.stderr),
+    )
     print(json.dumps(result["summary"], indent=2))
     return 0
 
@@ -168,8 +191,13 @@ def cmd_sweep(args) -> int:
             raise ConfigError(item, "a variant looks like NAME:key=value;key=value")
         variants[name] = _parse_overrides([p for p in body.split(";") if p])
     table = run_sweep(
-        args.config, grid, seeds=args.seeds, out_dir=Path(args.out), frames=args.frames,
-        variants=variants, scheduler=args.scheduler,
+        args.config,
+        grid,
+        seeds=args.seeds,
+        out_dir=Path(args.out),
+        frames=args.frames,
+        variants=variants,
+        scheduler=args.scheduler,
         progress=lambda line: print(line, file=sys.stderr),
     )
     if not args.no_figures:
@@ -220,8 +248,12 @@ def build_parser() -> argparse.ArgumentParser:
     def with_config(p, required=True):
         if required:
             p.add_argument("config", help="YAML configuration (e.g. conf/mkid_500_1700.yaml)")
-        p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                       help="override a key, e.g. --set photometry.magnitude=12")
+        p.add_argument(
+            "--set",
+            action="append",
+            metavar="KEY=VALUE",
+            help="override a key, e.g. --set photometry.magnitude=12",
+        )
 
     p = sub.add_parser("run", help="run a closed loop and write a run folder")
     with_config(p)
@@ -245,17 +277,28 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="run a grid of closed loops, resumable")
     with_config(p)
-    p.add_argument("--param", action="append", metavar="KEY=V1,V2,...",
-                   help="grid axis, e.g. --param photometry.magnitude=8,10,12")
-    p.add_argument("--variant", action="append", metavar="NAME:KEY=V;KEY=V",
-                   help="a named set of overrides, e.g. 'single-500:control.scheme=single;"
-                        "control.band=0' (repeat for several)")
+    p.add_argument(
+        "--param",
+        action="append",
+        metavar="KEY=V1,V2,...",
+        help="grid axis, e.g. --param photometry.magnitude=8,10,12",
+    )
+    p.add_argument(
+        "--variant",
+        action="append",
+        metavar="NAME:KEY=V;KEY=V",
+        help="a named set of overrides, e.g. 'single-500:control.scheme=single;"
+        "control.band=0' (repeat for several)",
+    )
     p.add_argument("--seeds", type=int, default=4, help="atmospheres per grid point")
     p.add_argument("--no-figures", action="store_true", help="skip the sweep figure")
     p.add_argument("--frames", type=int, help="frames per run")
     p.add_argument("--out", required=True, help="sweep folder (resumed if it exists)")
-    p.add_argument("--scheduler", default="serial",
-                   help="serial, processes, or a Dask scheduler address (tcp://host:8786)")
+    p.add_argument(
+        "--scheduler",
+        default="serial",
+        help="serial, processes, or a Dask scheduler address (tcp://host:8786)",
+    )
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("plot", help="compare run folders (residual and Strehl vs frame)")

@@ -40,6 +40,7 @@ class LoopResult:
     seconds_per_frame: float
     last_frames: np.ndarray
     timings_s: dict[str, float] = field(default_factory=dict)
+    interrupted: bool = False
 
     def summary(self, burn_in: int) -> dict:
         """Scalars for summary.json."""
@@ -51,6 +52,7 @@ class LoopResult:
             "residual_rms_nm_mean": float(np.mean(rms)),
             "residual_rms_nm_last100": float(np.mean(self.residual_rms_nm[-100:])),
             "seconds_per_frame": self.seconds_per_frame,
+            "interrupted": self.interrupted,
         }
 
 
@@ -106,8 +108,9 @@ class Simulation:
         cfg = self.config
         n_frames = int(frames if frames is not None else cfg.loop.frames)
         rng = np.random.default_rng([cfg.seed if seed is None else seed, 2])
-        integrator = Integrator(c.dm.n_modes, cfg.control.gain, cfg.control.delay_frames,
-                                cfg.control.leak)
+        integrator = Integrator(
+            c.dm.n_modes, cfg.control.gain, cfg.control.delay_frames, cfg.control.leak
+        )
         c.science.reset()
         keep_modes = cfg.output.save_modal_telemetry
         true_modes = np.zeros((n_frames, c.dm.n_modes), np.float32) if keep_modes else None
@@ -116,20 +119,29 @@ class Simulation:
         commands = integrator.commands
         frames_out = None
         start = time.perf_counter()
-        for k in range(n_frames):
-            if k:
-                c.atmosphere.step()
-            residual = c.atmosphere.opd_nm() - c.dm.opd_nm(commands)
-            strehl = c.science.record(residual)
-            frames_out, slopes = c.sensor.measure(residual, rng)
-            estimate = cm @ slopes
-            if keep_modes:
-                true_modes[k] = c.dm.project(residual)
-                measured[k] = estimate
-            commands = integrator.step(estimate)
-            if on_frame is not None:
-                on_frame(k, n_frames, strehl)
+        done = 0
+        interrupted = False
+        try:
+            for k in range(n_frames):
+                if k:
+                    c.atmosphere.step()
+                residual = c.atmosphere.opd_nm() - c.dm.opd_nm(commands)
+                strehl = c.science.record(residual)
+                frames_out, slopes = c.sensor.measure(residual, rng)
+                estimate = cm @ slopes
+                if keep_modes:
+                    true_modes[k] = c.dm.project(residual)
+                    measured[k] = estimate
+                commands = integrator.step(estimate)
+                done = k + 1
+                if on_frame is not None:
+                    on_frame(k, n_frames, strehl)
+        except KeyboardInterrupt:
+            # Finished frames are kept: the caller writes what was done.
+            interrupted = True
         elapsed = time.perf_counter() - start
+        if keep_modes:
+            true_modes, measured = true_modes[:done], measured[:done]
         return LoopResult(
             strehl=np.array(c.science.strehl_history),
             residual_rms_nm=np.array(c.science.rms_history),
@@ -137,9 +149,10 @@ class Simulation:
             long_exposure_psf=c.science.long_exposure_psf,
             true_modes_nm=true_modes,
             measured_modes_nm=measured,
-            seconds_per_frame=elapsed / max(n_frames, 1),
+            seconds_per_frame=elapsed / max(done, 1),
             last_frames=np.asarray(frames_out),
             timings_s=dict(c.timings_s),
+            interrupted=interrupted,
         )
 
 

@@ -95,8 +95,9 @@ def summary_dict(components: Components, result: LoopResult, derived: dict) -> d
     }
 
 
-def write_run(out_dir: Path, components: Components, result: LoopResult, derived: dict,
-              figures: bool = True) -> Path:
+def write_run(
+    out_dir: Path, components: Components, result: LoopResult, derived: dict, figures: bool = True
+) -> Path:
     """Write the run folder and return it."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

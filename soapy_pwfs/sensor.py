@@ -88,7 +88,9 @@ class PyramidSensor:
         values = self.slopes(reduced)  # (..., channel, 2 n_valid)
         return values.reshape(*values.shape[:-2], -1)
 
-    def measure(self, opd_nm: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    def measure(
+        self, opd_nm: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Detect one frame.
 
         Returns

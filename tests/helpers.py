@@ -7,10 +7,17 @@ import copy
 SMALL = {
     "name": "small",
     "telescope": {"diameter_m": 2.0, "central_obstruction": 0.14},
-    "atmosphere": {"r0_500nm_m": 0.12, "L0_m": 25.0,
-                   "layers": [{"fraction": 1.0, "wind_speed_m_s": 5.0}]},
-    "wfs": {"wavelengths_nm": [1700.0], "detector_pupil_px": 16, "oversampling": 2,
-            "modulation_arcsec": 0.3},
+    "atmosphere": {
+        "r0_500nm_m": 0.12,
+        "L0_m": 25.0,
+        "layers": [{"fraction": 1.0, "wind_speed_m_s": 5.0}],
+    },
+    "wfs": {
+        "wavelengths_nm": [1700.0],
+        "detector_pupil_px": 16,
+        "oversampling": 2,
+        "modulation_arcsec": 0.3,
+    },
     "dm": {"n_modes": 40},
     "photometry": {"magnitude": 5.0},
     "control": {"scheme": "single"},

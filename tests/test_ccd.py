@@ -19,8 +19,9 @@ def test_bands_summed_into_one_plane():
 
 def test_qe_applied_scalar_and_per_band():
     photons = np.full((3, 2, 2), 100.0)
-    assert np.allclose(CCDDetector((2, 2), 1e-3, quantum_efficiency=0.4).expected_counts(photons),
-                       120.0)
+    assert np.allclose(
+        CCDDetector((2, 2), 1e-3, quantum_efficiency=0.4).expected_counts(photons), 120.0
+    )
     det = CCDDetector((2, 2), 1e-3, quantum_efficiency=[1.0, 0.5, 0.0])
     np.testing.assert_allclose(det.expected_counts(photons), 150.0)
     with pytest.raises(ValueError, match="quantum_efficiency"):

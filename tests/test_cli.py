@@ -12,8 +12,13 @@ from tests.helpers import small
 
 
 def run_cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "soapy_pwfs", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "soapy_pwfs", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
 
 
 def test_bad_config_exits_nonzero_with_one_line_and_no_traceback(tmp_path):

@@ -71,8 +71,15 @@ def test_detector_sampling_that_does_not_fit_the_layout():
 
 def test_bands_must_be_ordered_and_not_overlap():
     assert error_for({"wfs": {"wavelengths_nm": [1700, 500]}}).key == "wfs.wavelengths_nm"
-    err = error_for({"wfs": {"wavelengths_nm": [1000, 1100], "bandwidths_nm": [200, 200],
-                             "modulation_arcsec": 0.05}})
+    err = error_for(
+        {
+            "wfs": {
+                "wavelengths_nm": [1000, 1100],
+                "bandwidths_nm": [200, 200],
+                "modulation_arcsec": 0.05,
+            }
+        }
+    )
     assert err.key == "wfs.bandwidths_nm" and "overlap" in str(err)
 
 

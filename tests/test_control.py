@@ -14,23 +14,36 @@ from soapy_pwfs.optics.slopes import quadrant_images, valid_pixel_map
 from soapy_pwfs.sensor import PyramidSensor
 from tests.helpers import small
 
-TWO_BANDS = {"wavelengths_nm": [700.0, 1700.0], "detector_pupil_px": 16, "oversampling": 2,
-             "modulation_arcsec": 0.3}
+TWO_BANDS = {
+    "wavelengths_nm": [700.0, 1700.0],
+    "detector_pupil_px": 16,
+    "oversampling": 2,
+    "modulation_arcsec": 0.3,
+}
 
 
 @pytest.fixture(scope="module")
 def two_band():
-    cfg = config_from_dict(small(wfs=TWO_BANDS, dm={"n_modes": 20},
-                                 control={"scheme": "combined"},
-                                 photometry={"photons_per_frame": [2e5, 6e5]},
-                                 numerics={"cache": False}))
+    cfg = config_from_dict(
+        small(
+            wfs=TWO_BANDS,
+            dm={"n_modes": 20},
+            control={"scheme": "combined"},
+            photometry={"photons_per_frame": [2e5, 6e5]},
+            numerics={"cache": False},
+        )
+    )
     return build(cfg)
 
 
 def _sensor_for(components, scheme):
     n_bands = len(components.config.wfs.wavelengths_nm)
-    return PyramidSensor(components.pyramid, components.detector, components.photons_per_band,
-                         make_scheme(scheme, 0, n_bands))
+    return PyramidSensor(
+        components.pyramid,
+        components.detector,
+        components.photons_per_band,
+        make_scheme(scheme, 0, n_bands),
+    )
 
 
 def test_combined_matrix_is_the_stack_of_band_matrices(two_band):
@@ -38,7 +51,9 @@ def test_combined_matrix_is_the_stack_of_band_matrices(two_band):
     im = c.interaction
     bands = []
     for b in range(2):
-        sensor = PyramidSensor(c.pyramid, c.detector, c.photons_per_band, make_scheme("single", b, 2))
+        sensor = PyramidSensor(
+            c.pyramid, c.detector, c.photons_per_band, make_scheme("single", b, 2)
+        )
         bands.append(sensor.interaction_matrix(c.dm.opd_nm, c.dm.n_modes, 10.0))
     assert np.allclose(im, np.vstack(bands), rtol=1e-6, atol=1e-9)
 
@@ -51,7 +66,9 @@ def test_summed_matrix_is_the_flux_weighted_sum_of_band_matrices(two_band):
     summed = _sensor_for(c, "summed").interaction_matrix(c.dm.opd_nm, c.dm.n_modes, 1.0)
     bands, flux = [], []
     for b in range(2):
-        sensor = PyramidSensor(c.pyramid, c.detector, c.photons_per_band, make_scheme("single", b, 2))
+        sensor = PyramidSensor(
+            c.pyramid, c.detector, c.photons_per_band, make_scheme("single", b, 2)
+        )
         bands.append(sensor.interaction_matrix(c.dm.opd_nm, c.dm.n_modes, 1.0))
         quads = quadrant_images(sensor.reference_frames[b], c.pyramid.geometry)
         flux.append(quads.sum(axis=0)[sensor.valid].mean())
@@ -83,14 +100,24 @@ def test_relative_threshold_and_bad_truncation():
     rng = np.random.default_rng(0)
     im = rng.standard_normal((50, 10)) @ np.diag(np.logspace(0, -4, 10))
     cm = svd_control_matrix(im, rcond=1e-2)
-    assert cm.n_removed == int(np.sum(np.linalg.svd(im, compute_uv=False) < 1e-2 * 1.0 * np.linalg.svd(im, compute_uv=False)[0]))
+    assert cm.n_removed == int(
+        np.sum(
+            np.linalg.svd(im, compute_uv=False)
+            < 1e-2 * 1.0 * np.linalg.svd(im, compute_uv=False)[0]
+        )
+    )
     with pytest.raises(ParameterError):
         svd_control_matrix(im, truncate_count=10)
 
 
 def test_dead_pixels_leave_the_valid_map_and_the_interaction_matrix():
-    cfg = config_from_dict(small(detector={"pixel_yield": 0.9, "map_seed": 3},
-                                 dm={"n_modes": 10}, numerics={"cache": False}))
+    cfg = config_from_dict(
+        small(
+            detector={"pixel_yield": 0.9, "map_seed": 3},
+            dm={"n_modes": 10},
+            numerics={"cache": False},
+        )
+    )
     c = build(cfg)
     geometry = c.pyramid.geometry
     geometric = valid_pixel_map(c.pupil, geometry)
@@ -123,8 +150,14 @@ def test_noise_weighted_reconstructor_propagates_less_noise(two_band):
 
 
 def test_mmse_scheme_builds_and_shrinks_noisy_modes():
-    cfg = config_from_dict(small(control={"scheme": "mmse"}, dm={"n_modes": 15},
-                                 photometry={"magnitude": 14.0}, numerics={"cache": False}))
+    cfg = config_from_dict(
+        small(
+            control={"scheme": "mmse"},
+            dm={"n_modes": 15},
+            photometry={"magnitude": 14.0},
+            numerics={"cache": False},
+        )
+    )
     c = build(cfg)
     gain = np.diag(c.control.matrix @ c.interaction)
     # a minimum-variance reconstructor shrinks each mode's gain below 1 at low flux

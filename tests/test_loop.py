@@ -31,7 +31,7 @@ def test_closed_loop_converges_to_a_high_strehl(good_loop):
 
 
 def test_broken_loops_fail_the_same_bound(good_loop):
-    sim, result = good_loop
+    sim, _ = good_loop
     components = sim.components
     bound = 0.85
     # Zero gain: open loop.
@@ -65,20 +65,26 @@ def test_loop_delay_is_visible_in_the_residual():
     """Static turbulence: the residual stays at its open-loop value for exactly
     delay_frames frames, then the first correction lands."""
     for delay in (1, 2):
-        cfg = config_from_dict(small(
-            atmosphere={"layers": [{"fraction": 1.0, "wind_speed_m_s": 0.0}]},
-            control={"scheme": "single", "delay_frames": delay, "gain": 0.5},
-            loop={"frames": 6, "burn_in_frames": 0},
-        ))
+        cfg = config_from_dict(
+            small(
+                atmosphere={"layers": [{"fraction": 1.0, "wind_speed_m_s": 0.0}]},
+                control={"scheme": "single", "delay_frames": delay, "gain": 0.5},
+                loop={"frames": 6, "burn_in_frames": 0},
+            )
+        )
         rms = Simulation(cfg).run().residual_rms_nm
         assert np.allclose(rms[:delay], rms[0])
         assert rms[delay] < 0.8 * rms[0]
 
 
 def test_same_seed_same_result_and_different_seed_differs():
-    cfg = config_from_dict(small(loop={"frames": 30, "burn_in_frames": 5},
-                                 photometry={"magnitude": 12.0},
-                                 output={"save_modal_telemetry": True}))
+    cfg = config_from_dict(
+        small(
+            loop={"frames": 30, "burn_in_frames": 5},
+            photometry={"magnitude": 12.0},
+            output={"save_modal_telemetry": True},
+        )
+    )
     components = build(cfg)
     a = Simulation(cfg).run()
     b = Simulation(cfg).run()

@@ -98,9 +98,7 @@ def test_resolution_scalings():
 
 
 def test_default_edges_are_midpoints():
-    np.testing.assert_array_equal(
-        default_band_edges(BANDS), [0.0, 900.0, 1100.0, 1300.0, np.inf]
-    )
+    np.testing.assert_array_equal(default_band_edges(BANDS), [0.0, 900.0, 1100.0, 1300.0, np.inf])
 
 
 # --------------------------------------------------------------------- frame model
@@ -155,9 +153,16 @@ def test_frame_dead_time_uses_pixel_total_rate():
 
 def test_mean_of_frames_matches_expected_counts():
     det = MKIDDetector(
-        (6, 6), BANDS, 1e-3, resolving_power=15.0, dead_time_us=10.0,
-        quantum_efficiency=[0.9, 0.8, 0.7, 0.6], dark_count_rate_hz=500.0,
-        hot_pixel_fraction=0.2, pixel_yield=0.8, rng=np.random.default_rng(3),
+        (6, 6),
+        BANDS,
+        1e-3,
+        resolving_power=15.0,
+        dead_time_us=10.0,
+        quantum_efficiency=[0.9, 0.8, 0.7, 0.6],
+        dark_count_rate_hz=500.0,
+        hot_pixel_fraction=0.2,
+        pixel_yield=0.8,
+        rng=np.random.default_rng(3),
     )
     photons = np.random.default_rng(4).uniform(0.0, 30.0, size=(4, 6, 6))
     expected = det.expected_counts(photons)
@@ -186,8 +191,14 @@ def test_poisson_variance_and_no_read_noise():
 
 def test_dead_pixels_yield_and_zero():
     det = MKIDDetector(
-        (100, 100), BANDS, 1e-3, pixel_yield=0.9, dark_count_rate_hz=1e3,
-        hot_pixel_fraction=0.05, hot_pixel_rate_hz=1e4, rng=np.random.default_rng(7),
+        (100, 100),
+        BANDS,
+        1e-3,
+        pixel_yield=0.9,
+        dark_count_rate_hz=1e3,
+        hot_pixel_fraction=0.05,
+        hot_pixel_rate_hz=1e4,
+        rng=np.random.default_rng(7),
     )
     dead_fraction = 1.0 - det.alive_mask.mean()
     # Binomial standard error sqrt(0.09 / 1e4) = 0.003.
@@ -207,8 +218,13 @@ def test_dead_pixels_yield_and_zero():
 def test_dark_and_hot_counts_shared_over_bands():
     frame_time = 2e-3
     det = MKIDDetector(
-        (20, 20), BANDS, frame_time, dark_count_rate_hz=400.0, hot_pixel_fraction=0.3,
-        hot_pixel_rate_hz=1e4, rng=np.random.default_rng(10),
+        (20, 20),
+        BANDS,
+        frame_time,
+        dark_count_rate_hz=400.0,
+        hot_pixel_fraction=0.3,
+        hot_pixel_rate_hz=1e4,
+        rng=np.random.default_rng(10),
     )
     counts = det.expected_counts(np.zeros((4, 20, 20)))
     cold = det.alive_mask & ~det.hot_mask
@@ -219,7 +235,11 @@ def test_dark_and_hot_counts_shared_over_bands():
 def test_same_seed_same_frames():
     def make(seed: int) -> MKIDDetector:
         return MKIDDetector(
-            (8, 8), BANDS, 1e-3, resolving_power=10.0, pixel_yield=0.7,
+            (8, 8),
+            BANDS,
+            1e-3,
+            resolving_power=10.0,
+            pixel_yield=0.7,
             rng=np.random.default_rng(seed),
         )
 
@@ -291,8 +311,14 @@ def test_stream_band_histogram_matches_confusion():
 
 def test_stream_frame_roundtrip_mean():
     det = MKIDDetector(
-        (3, 3), BANDS, 1e-3, resolving_power=12.0, dead_time_us=10.0,
-        dark_count_rate_hz=2e3, hot_pixel_fraction=0.3, pixel_yield=0.8,
+        (3, 3),
+        BANDS,
+        1e-3,
+        resolving_power=12.0,
+        dead_time_us=10.0,
+        dark_count_rate_hz=2e3,
+        hot_pixel_fraction=0.3,
+        pixel_yield=0.8,
         rng=np.random.default_rng(19),
     )
     photons = np.random.default_rng(20).uniform(0.0, 10.0, size=(4, 3, 3))

@@ -25,8 +25,9 @@ def test_one_band_equals_the_monochromatic_pyramid(setup):
     rng = np.random.default_rng(0)
     opd = 50.0 * rng.standard_normal((geometry.n_phase,) * 2)
     mono = Pyramid(1700.0, D, 0.08, geometry, central_obstruction=0.14, backend=backend)
-    poly = PolychromaticPyramid([1700.0], D, 0.08, geometry, central_obstruction=0.14,
-                                backend=backend)
+    poly = PolychromaticPyramid(
+        [1700.0], D, 0.08, geometry, central_obstruction=0.14, backend=backend
+    )
     assert np.allclose(poly.intensity(opd)[0], mono.intensity(opd), rtol=1e-12, atol=1e-15)
 
 
@@ -51,7 +52,9 @@ def test_modulation_shared_on_sky_scales_as_inverse_wavelength(setup):
     # 0.08" on 8 m: 6.21 lambda/D at 500 nm and 1.83 at 1700 nm (computed, not copied).
     lam_d_arcsec = 500e-9 / D * 180 / np.pi * 3600
     assert radius[0] == pytest.approx(0.08 / lam_d_arcsec, rel=1e-12)
-    assert radius[0] == pytest.approx(6.21, abs=0.01) and radius[-1] == pytest.approx(1.83, abs=0.01)
+    assert radius[0] == pytest.approx(6.21, abs=0.01) and radius[-1] == pytest.approx(
+        1.83, abs=0.01
+    )
     # Points follow each band's circumference (<= 1 lambda/D apart).
     assert np.all(2 * np.pi * radius / poly.n_modulation_points <= 1.0 + 1e-12)
 
@@ -77,8 +80,9 @@ def test_pupil_images_of_all_bands_coincide():
     mask = valid_pixel_map(poly.pupil, geometry, threshold=1.0)
     geometric, _ = _footprint_centroid(mask.astype(float), mask)
     images = poly.intensity(np.zeros((geometry.n_phase,) * 2))
-    for q500, q1700 in zip(quadrant_images(images[0], geometry),
-                           quadrant_images(images[1], geometry), strict=True):
+    for q500, q1700 in zip(
+        quadrant_images(images[0], geometry), quadrant_images(images[1], geometry), strict=True
+    ):
         c500, n500 = _footprint_centroid(q500, mask)
         c1700, n1700 = _footprint_centroid(q1700, mask)
         assert np.all(np.abs(c500 - c1700) < 0.01)
@@ -92,8 +96,9 @@ def test_bad_band_lists_are_refused(setup):
         PolychromaticPyramid([1700.0, 500.0], D, 0.08, geometry, backend=backend)
     assert err.value.parameter == "wavelengths_nm"
     with pytest.raises(ParameterError) as err:
-        PolychromaticPyramid([500.0, 1700.0], D, 0.08, geometry, n_modulation_points=[4],
-                             backend=backend)
+        PolychromaticPyramid(
+            [500.0, 1700.0], D, 0.08, geometry, n_modulation_points=[4], backend=backend
+        )
     assert err.value.parameter == "n_modulation_points"
     # 0.5" is 9.7 lambda/D at 2000 nm but 38.8 lambda/D at 500 nm: beyond the 20 lambda/D
     # half-field of 40 phase px.

@@ -122,8 +122,10 @@ def test_shifted_mask_agrees_with_direct_model_and_converges_with_focal_sampling
     rng = np.random.default_rng(1)
     n_det = 16
     pupil = circular_pupil(2 * n_det)
-    smooth = np.fft.ifft2(np.fft.fft2(rng.standard_normal((2 * n_det,) * 2))
-                          * (np.hypot(*np.meshgrid(np.fft.fftfreq(32), np.fft.fftfreq(32))) < 0.1)).real
+    smooth = np.fft.ifft2(
+        np.fft.fft2(rng.standard_normal((2 * n_det,) * 2))
+        * (np.hypot(*np.meshgrid(np.fft.fftfreq(32), np.fft.fftfreq(32))) < 0.1)
+    ).real
     opd = 60.0 * smooth / smooth.std()
     differences = []
     for side in (2 * (n_det + 4), 4 * (n_det + 4)):
@@ -144,10 +146,12 @@ def test_separable_propagation_equals_two_dimensional_ffts(backend):
     g = make_geometry(20, 2, 4)
     rng = np.random.default_rng(11)
     opds = 60.0 * rng.standard_normal((3, g.n_phase, g.n_phase))
-    ref = PolychromaticPyramid([500.0, 1700.0], D, 0.08, g, backend=backend,
-                               method="shifted_mask").intensities(opds)
-    fast = PolychromaticPyramid([500.0, 1700.0], D, 0.08, g, backend=backend,
-                                method="separable", chunk_bytes=2**18).intensities(opds)
+    ref = PolychromaticPyramid(
+        [500.0, 1700.0], D, 0.08, g, backend=backend, method="shifted_mask"
+    ).intensities(opds)
+    fast = PolychromaticPyramid(
+        [500.0, 1700.0], D, 0.08, g, backend=backend, method="separable", chunk_bytes=2**18
+    ).intensities(opds)
     assert np.allclose(fast, ref, rtol=1e-10, atol=1e-15)
 
 
@@ -161,11 +165,13 @@ def test_slopes_converge_with_modulation_points(geometry, backend):
     default = default_modulation_points(r)
     assert default == 40
     errors = {}
-    ref, _ = slopes_for(Pyramid(500.0, D, 0.08, geometry, n_modulation_points=4 * default,
-                                backend=backend), opd)
+    ref, _ = slopes_for(
+        Pyramid(500.0, D, 0.08, geometry, n_modulation_points=4 * default, backend=backend), opd
+    )
     for count in (default // 2, default, 2 * default):
-        s, _ = slopes_for(Pyramid(500.0, D, 0.08, geometry, n_modulation_points=count,
-                                  backend=backend), opd)
+        s, _ = slopes_for(
+            Pyramid(500.0, D, 0.08, geometry, n_modulation_points=count, backend=backend), opd
+        )
         errors[count] = np.linalg.norm(s - ref) / np.linalg.norm(ref)
     assert errors[default // 2] > errors[default] > errors[2 * default]
     assert errors[default] < 0.05

@@ -11,12 +11,18 @@ from tests.helpers import small
 
 
 def test_grid_expansion_with_variants_and_seeds():
-    points = expand_grid({"photometry.magnitude": [5, 10]},
-                         {"a": {"control.gain": 0.3}, "b": {"control.gain": 0.5}}, [1, 2])
+    points = expand_grid(
+        {"photometry.magnitude": [5, 10]},
+        {"a": {"control.gain": 0.3}, "b": {"control.gain": 0.5}},
+        [1, 2],
+    )
     assert len(points) == 8
     assert len({p.point_id for p in points}) == 8
-    again = expand_grid({"photometry.magnitude": [5, 10]},
-                        {"a": {"control.gain": 0.3}, "b": {"control.gain": 0.5}}, [1, 2])
+    again = expand_grid(
+        {"photometry.magnitude": [5, 10]},
+        {"a": {"control.gain": 0.3}, "b": {"control.gain": 0.5}},
+        [1, 2],
+    )
     assert [p.point_id for p in points] == [p.point_id for p in again]
 
 
@@ -27,14 +33,17 @@ def test_sweep_writes_each_point_and_resumes(tmp_path):
     rows = run_sweep(cfg, {"photometry.magnitude": [4.0, 16.0]}, seeds=2, out_dir=out)
     assert len(rows) == 4 and len(list((out / "points").glob("*.json"))) == 4
     with open(out / "results_mean.csv") as handle:
-        mean = {float(r["photometry.magnitude"]): float(r["strehl_mean"])
-                for r in csv.DictReader(handle)}
+        mean = {
+            float(r["photometry.magnitude"]): float(r["strehl_mean"])
+            for r in csv.DictReader(handle)
+        }
     assert mean[4.0] > mean[16.0]  # a bright star corrects better than a mag-16 one
     # Resume: a finished point is not run again (its file is left untouched).
     stamp = {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.json")}
     lines = []
-    rows = run_sweep(cfg, {"photometry.magnitude": [4.0, 16.0]}, seeds=2, out_dir=out,
-                     progress=lines.append)
+    rows = run_sweep(
+        cfg, {"photometry.magnitude": [4.0, 16.0]}, seeds=2, out_dir=out, progress=lines.append
+    )
     assert "4 already done, 0 to run" in lines[0]
     assert {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.json")} == stamp
     assert len(rows) == 4

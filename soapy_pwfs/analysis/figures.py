@@ -28,8 +28,12 @@ def run_figures(out_dir: Path, components, result) -> list[Path]:
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
     ax1.plot(frames, result.strehl, lw=0.8)
     ax1.axvline(burn, color="grey", ls=":", label="burn-in")
-    ax1.axhline(result.long_exposure_strehl, color="C3", ls="--",
-                label=f"long exposure {result.long_exposure_strehl:.3f}")
+    ax1.axhline(
+        result.long_exposure_strehl,
+        color="C3",
+        ls="--",
+        label=f"long exposure {result.long_exposure_strehl:.3f}",
+    )
     ax1.set_ylabel(f"Strehl at {cfg.science.wavelength_nm:g} nm")
     ax1.set_ylim(0, 1)
     ax1.legend(loc="lower right")
@@ -38,8 +42,10 @@ def run_figures(out_dir: Path, components, result) -> list[Path]:
     ax2.set_ylabel("residual RMS [nm]")
     ax2.set_xlabel("frame")
     bands = ", ".join(f"{w:g}" for w in cfg.wfs.wavelengths_nm)
-    ax1.set_title(f"{cfg.name}: {cfg.control.scheme} scheme, bands {bands} nm, "
-                  f"mag {cfg.photometry.magnitude:g}")
+    ax1.set_title(
+        f"{cfg.name}: {cfg.control.scheme} scheme, bands {bands} nm, "
+        f"mag {cfg.photometry.magnitude:g}"
+    )
     paths.append(out_dir / "strehl_vs_time.png")
     _save(fig, paths[-1])
 
@@ -50,8 +56,14 @@ def run_figures(out_dir: Path, components, result) -> list[Path]:
         half = min(c, 20 * cfg.science.padding)
         crop = psf[c - half : c + half, c - half : c + half]
         extent = [-half / cfg.science.padding, half / cfg.science.padding] * 2
-        im = ax.imshow(np.log10(np.maximum(crop, 1e-6)), extent=extent, origin="lower",
-                       cmap="inferno", vmin=-5, vmax=0)
+        im = ax.imshow(
+            np.log10(np.maximum(crop, 1e-6)),
+            extent=extent,
+            origin="lower",
+            cmap="inferno",
+            vmin=-5,
+            vmax=0,
+        )
         fig.colorbar(im, ax=ax, label="log10 intensity / perfect peak")
         ax.set_xlabel("lambda/D")
         ax.set_ylabel("lambda/D")
@@ -64,7 +76,8 @@ def run_figures(out_dir: Path, components, result) -> list[Path]:
         n = last.shape[0]
         fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.4), squeeze=False)
         labels = (
-            [f"{w:g} nm" for w in cfg.wfs.wavelengths_nm] if n == len(cfg.wfs.wavelengths_nm)
+            [f"{w:g} nm" for w in cfg.wfs.wavelengths_nm]
+            if n == len(cfg.wfs.wavelengths_nm)
             else ["all bands"]
         )
         for ax, frame, label in zip(axes[0], last, labels, strict=False):
@@ -78,8 +91,12 @@ def run_figures(out_dir: Path, components, result) -> list[Path]:
     fig, ax = plt.subplots(figsize=(6, 3.6))
     ax.semilogy(s / s[0], ".", ms=3)
     if components.control.n_removed:
-        ax.axvline(len(s) - components.control.n_removed - 0.5, color="C3", ls="--",
-                   label=f"{components.control.n_removed} removed")
+        ax.axvline(
+            len(s) - components.control.n_removed - 0.5,
+            color="C3",
+            ls="--",
+            label=f"{components.control.n_removed} removed",
+        )
         ax.legend()
     ax.set_xlabel("singular value index")
     ax.set_ylabel("s / s_max")
@@ -103,8 +120,8 @@ def compare_runs(run_dirs: list[Path], out: Path, smooth: int = 50) -> Path:
         label = f"{run.name} (S={summary['long_exposure_strehl']:.3f})"
         frames = np.arange(len(rms))
         if len(rms) > 2 * smooth:
-            ax1.plot(frames[smooth - 1:], np.convolve(rms, kernel, "valid"), label=label)
-            ax2.plot(frames[smooth - 1:], np.convolve(strehl, kernel, "valid"), label=label)
+            ax1.plot(frames[smooth - 1 :], np.convolve(rms, kernel, "valid"), label=label)
+            ax2.plot(frames[smooth - 1 :], np.convolve(strehl, kernel, "valid"), label=label)
         else:
             ax1.plot(frames, rms, label=label)
             ax2.plot(frames, strehl, label=label)

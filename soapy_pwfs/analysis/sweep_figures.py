@@ -25,14 +25,26 @@ def plot_sweep(out_dir: Path) -> list[Path]:
     x_key = axes[0]
     with open(table) as handle:
         rows = list(csv.DictReader(handle))
-    curve_keys = [k for k in rows[0] if k not in {x_key, "n_seeds", "strehl_mean", "strehl_std",
-                                                   "residual_rms_nm_mean", "photons_per_frame",
-                                                   "seconds_per_frame"}]
+    curve_keys = [
+        k
+        for k in rows[0]
+        if k
+        not in {
+            x_key,
+            "n_seeds",
+            "strehl_mean",
+            "strehl_std",
+            "residual_rms_nm_mean",
+            "photons_per_frame",
+            "seconds_per_frame",
+        }
+    ]
     curves: dict[str, list[tuple[float, float, float]]] = {}
     for row in rows:
         label = ", ".join(row[k] for k in curve_keys) or "all"
         curves.setdefault(label, []).append(
-            (float(row[x_key]), float(row["strehl_mean"]), float(row["strehl_std"])))
+            (float(row[x_key]), float(row["strehl_mean"]), float(row["strehl_std"]))
+        )
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for label, values in sorted(curves.items()):
         values.sort()

@@ -40,11 +40,11 @@ class TelescopeConfig:
 class LayerConfig:
     """One frozen-flow turbulent layer."""
 
-    fraction: float = spec(1.0, "Fraction of the total Cn2 in this layer (fractions sum to 1).",
-                           "", gt=0, le=1)
+    fraction: float = spec(
+        1.0, "Fraction of the total Cn2 in this layer (fractions sum to 1).", "", gt=0, le=1
+    )
     wind_speed_m_s: float = spec(10.0, "Wind speed.", "m/s", ge=0)
-    wind_direction_deg: float = spec(0.0, "Direction the screen moves to (0 = +x, 90 = +y).",
-                                     "deg")
+    wind_direction_deg: float = spec(0.0, "Direction the screen moves to (0 = +x, 90 = +y).", "deg")
 
 
 @dataclass(frozen=True)
@@ -55,8 +55,12 @@ class AtmosphereConfig:
     L0_m: float = spec(25.0, "Outer scale.", "m", gt=0)
     layers: tuple[LayerConfig, ...] = spec((LayerConfig(),), "List of layers (fraction, wind).")
     interpolation_order: int = spec(
-        3, "Sub-pixel frozen-flow interpolation: 1 bilinear (fast, smooths 1 px scales by "
-        "~20 % and makes Strehl flicker), 3 cubic spline.", "", ge=1, le=3
+        3,
+        "Sub-pixel frozen-flow interpolation: 1 bilinear (fast, smooths 1 px scales by "
+        "~20 % and makes Strehl flicker), 3 cubic spline.",
+        "",
+        ge=1,
+        le=3,
     )
 
 
@@ -68,8 +72,10 @@ class WFSConfig:
         (1700.0,), "Centre of each sensing band, strictly increasing.", "nm", gt=0
     )
     bandwidths_nm: tuple[float, ...] | None = spec(
-        None, "Width of each band (photometry; bands must not overlap). null: 10% of centre.",
-        "nm", gt=0
+        None,
+        "Width of each band (photometry; bands must not overlap). null: 10% of centre.",
+        "nm",
+        gt=0,
     )
     modulation_arcsec: float = spec(
         0.08, "Radius of the circular modulation on sky, shared by all bands.", "arcsec", ge=0
@@ -80,20 +86,26 @@ class WFSConfig:
     detector_pupil_px: int = spec(40, "Detector pixels across each pupil image.", "px", ge=2)
     pupil_separation_px: int = spec(4, "Gap between pupil images on the detector.", "px", ge=0)
     oversampling: int = spec(
-        2, "Phase pixels per detector pixel (phase grid = detector_pupil_px * oversampling).",
-        "", ge=1
+        2,
+        "Phase pixels per detector pixel (phase grid = detector_pupil_px * oversampling).",
+        "",
+        ge=1,
     )
     normalisation: str = spec(
-        "global", "Slope normalisation: global (mean 4-pupil flux) or local (per pixel).", "",
-        choices=("global", "local")
+        "global",
+        "Slope normalisation: global (mean 4-pupil flux) or local (per pixel).",
+        "",
+        choices=("global", "local"),
     )
     valid_threshold: float = spec(
         0.5, "Minimum illuminated fraction of a detector pixel to use it.", "", gt=0, le=1
     )
     method: str = spec(
-        "separable", "Propagation: separable (fastest), shifted_mask (same result, one 2-D "
-        "FFT per point) or direct (the paper's tilted pupil, reference).", "",
-        choices=("separable", "shifted_mask", "direct")
+        "separable",
+        "Propagation: separable (fastest), shifted_mask (same result, one 2-D "
+        "FFT per point) or direct (the paper's tilted pupil, reference).",
+        "",
+        choices=("separable", "shifted_mask", "direct"),
     )
 
 
@@ -101,29 +113,37 @@ class WFSConfig:
 class DetectorConfig:
     """WFS detector."""
 
-    type: str = spec("mkid", "mkid (energy-resolving photon counter) or ccd (one summed band).",
-                     "", choices=("mkid", "ccd"))
+    type: str = spec(
+        "mkid",
+        "mkid (energy-resolving photon counter) or ccd (one summed band).",
+        "",
+        choices=("mkid", "ccd"),
+    )
     photon_noise: bool = spec(True, "Draw Poisson photon noise (false: noiseless frames).")
     quantum_efficiency: tuple[float, ...] = spec(
         (1.0,), "QE, one value for all bands or one per band.", "", gt=0, le=1
     )
     read_noise_e: float = spec(0.0, "CCD read noise per pixel (MKIDs have none).", "e-", ge=0)
     resolving_power: float = spec(
-        math.inf, "MKID energy resolution R = E/dE at the reference wavelength (.inf: perfect).",
-        "", gt=0
+        math.inf,
+        "MKID energy resolution R = E/dE at the reference wavelength (.inf: perfect).",
+        "",
+        gt=0,
     )
-    reference_wavelength_nm: float = spec(1000.0, "Wavelength at which resolving_power holds.",
-                                          "nm", gt=0)
+    reference_wavelength_nm: float = spec(
+        1000.0, "Wavelength at which resolving_power holds.", "nm", gt=0
+    )
     resolution_scaling: str = spec(
-        "constant_energy_width", "How R varies with wavelength.", "",
-        choices=("constant_energy_width", "constant_R", "fano")
+        "constant_energy_width",
+        "How R varies with wavelength.",
+        "",
+        choices=("constant_energy_width", "constant_R", "fano"),
     )
-    dead_time_us: float = spec(0.0, "MKID non-paralyzable dead time (measured: ~10 us).",
-                               "us", ge=0)
-    pixel_yield: float = spec(1.0, "Fraction of working MKID pixels (typical 0.9).", "",
-                              gt=0, le=1)
-    hot_pixel_fraction: float = spec(0.0, "Fraction of alive pixels that are hot.", "",
-                                     ge=0, lt=1)
+    dead_time_us: float = spec(
+        0.0, "MKID non-paralyzable dead time (measured: ~10 us).", "us", ge=0
+    )
+    pixel_yield: float = spec(1.0, "Fraction of working MKID pixels (typical 0.9).", "", gt=0, le=1)
+    hot_pixel_fraction: float = spec(0.0, "Fraction of alive pixels that are hot.", "", ge=0, lt=1)
     hot_pixel_rate_hz: float = spec(1e4, "False count rate of a hot pixel.", "Hz", ge=0)
     dark_count_rate_hz: float = spec(0.0, "Dark count rate per pixel.", "Hz", ge=0)
     map_seed: int = spec(0, "Seed of the static dead/hot pixel maps.", "", ge=0)
@@ -135,17 +155,22 @@ class PhotometryConfig:
 
     magnitude: float = spec(8.0, "Guide star magnitude.", "mag", ge=-30, le=35)
     model: str = spec(
-        "equal", "equal: same flux in every band (the paper); stellar: zero-colour star; "
-        "blackbody: Planck spectrum at temperature_k.", "",
-        choices=("equal", "stellar", "blackbody")
+        "equal",
+        "equal: same flux in every band (the paper); stellar: zero-colour star; "
+        "blackbody: Planck spectrum at temperature_k.",
+        "",
+        choices=("equal", "stellar", "blackbody"),
     )
     reference_band: str = spec("V", "Standard band that sets the flux of the equal model.", "")
-    temperature_k: float | None = spec(None, "Blackbody temperature (blackbody model only).",
-                                       "K", gt=0)
+    temperature_k: float | None = spec(
+        None, "Blackbody temperature (blackbody model only).", "K", gt=0
+    )
     throughput: float = spec(1.0, "Telescope + WFS optics transmission.", "", gt=0, le=1)
     photons_per_frame: tuple[float, ...] | None = spec(
-        None, "Override: photons per frame per band (for flux sweeps); null: from magnitude.",
-        "photons", ge=0
+        None,
+        "Override: photons per frame per band (for flux sweeps); null: from magnitude.",
+        "photons",
+        ge=0,
     )
 
 
@@ -160,21 +185,23 @@ class DMConfig:
 class ControlConfig:
     """Reconstruction and temporal control."""
 
-    scheme: str = spec("combined", "single, summed, combined, weighted or mmse.", "",
-                       choices=("single", "summed", "combined", "weighted", "mmse"))
+    scheme: str = spec(
+        "combined",
+        "single, summed, combined, weighted or mmse.",
+        "",
+        choices=("single", "summed", "combined", "weighted", "mmse"),
+    )
     band: int = spec(0, "Band index used by the single scheme.", "", ge=0)
     gain: float = spec(0.6, "Integrator gain.", "", ge=0, lt=2)
     delay_frames: int = spec(1, "Frames from measurement to DM application.", "frames", ge=1)
     leak: float = spec(0.0, "Integrator leak.", "", ge=0, lt=1)
     svd_truncate_count: int = spec(
-        0, "Zero this many smallest singular values (the paper: 42; see model choices).", "",
-        ge=0
+        0, "Zero this many smallest singular values (the paper: 42; see model choices).", "", ge=0
     )
     svd_rcond: float | None = spec(
         None, "Also zero singular values below rcond * s_max.", "", ge=0, lt=1
     )
-    pushpull_nm: float = spec(10.0, "Push-pull calibration amplitude per mode (RMS).", "nm",
-                              gt=0)
+    pushpull_nm: float = spec(10.0, "Push-pull calibration amplitude per mode (RMS).", "nm", gt=0)
 
 
 @dataclass(frozen=True)
@@ -191,16 +218,18 @@ class LoopConfig:
 
     frame_rate_hz: float = spec(1000.0, "WFS frame rate.", "Hz", gt=0)
     frames: int = spec(1000, "Frames to simulate.", "frames", ge=1)
-    burn_in_frames: int = spec(100, "Frames excluded from the long-exposure Strehl.", "frames",
-                               ge=0)
+    burn_in_frames: int = spec(
+        100, "Frames excluded from the long-exposure Strehl.", "frames", ge=0
+    )
 
 
 @dataclass(frozen=True)
 class NumericsConfig:
     """Numerical settings."""
 
-    precision: str = spec("single", "FFT precision: single (complex64) or double.", "",
-                          choices=("single", "double"))
+    precision: str = spec(
+        "single", "FFT precision: single (complex64) or double.", "", choices=("single", "double")
+    )
     threads: int | None = spec(None, "FFT threads; null: all cores.", "", ge=1)
     chunk_mib: float = spec(4.0, "FFT buffer per batched inverse transform.", "MiB", gt=0)
     kernels: str = spec("numba", "Inner loops: numba or numpy.", "", choices=("numba", "numpy"))
@@ -212,7 +241,8 @@ class OutputConfig:
     """What a run writes."""
 
     save_modal_telemetry: bool = spec(
-        True, "Save true and measured modal coefficients per frame (optical gains).")
+        True, "Save true and measured modal coefficients per frame (optical gains)."
+    )
     figures: bool = spec(True, "Write PNG figures.")
 
 

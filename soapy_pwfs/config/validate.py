@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 from soapy_pwfs.config.schema import SimulationConfig
@@ -52,7 +53,7 @@ def validate(config: SimulationConfig) -> None:
     wfs = config.wfs
     waves = wfs.wavelengths_nm
     n_bands = len(waves)
-    if any(b <= a for a, b in zip(waves, waves[1:], strict=False)):
+    if any(b <= a for a, b in itertools.pairwise(waves)):
         raise ConfigError(
             "wfs.wavelengths_nm",
             f"bands must be strictly increasing with no repeats (got {list(waves)})",

@@ -87,8 +87,7 @@ class CCDDetector:
         p = np.asarray(photons, dtype=np.float64)
         if p.ndim != 3 or p.shape[1:] != self.shape:
             raise ValueError(
-                f"photons must have shape (band, {self.shape[0]}, {self.shape[1]}) "
-                f"(got {p.shape})"
+                f"photons must have shape (band, {self.shape[0]}, {self.shape[1]}) (got {p.shape})"
             )
         if not np.all(np.isfinite(p)) or np.any(p < 0.0):
             raise ValueError("photons must be finite and >= 0 (mean photons per pixel per frame)")

@@ -88,9 +88,7 @@ def _check_band_wavelengths(band_wavelengths_nm: Sequence[float]) -> np.ndarray:
             f"wavelengths in nm (got shape {wl.shape})"
         )
     if not np.all(np.isfinite(wl)) or np.any(wl <= 0.0):
-        raise ValueError(
-            f"band_wavelengths_nm must all be finite and > 0 nm (got {wl.tolist()})"
-        )
+        raise ValueError(f"band_wavelengths_nm must all be finite and > 0 nm (got {wl.tolist()})")
     if np.any(np.diff(wl) <= 0.0):
         raise ValueError(
             "band_wavelengths_nm must be strictly ascending and distinct "
@@ -103,8 +101,7 @@ def _check_resolving_power(resolving_power: float) -> float:
     r0 = float(resolving_power)
     if math.isnan(r0) or r0 <= 0.0:
         raise ValueError(
-            f"resolving_power must be > 0 (got {r0!r}); use inf for perfect energy "
-            "resolution"
+            f"resolving_power must be > 0 (got {r0!r}); use inf for perfect energy resolution"
         )
     return r0
 
@@ -311,8 +308,12 @@ def frame_from_photon_list(
     x = np.asarray(photon_list["x"], dtype=np.int64)
     b = np.asarray(photon_list["band"], dtype=np.int64)
     if y.size and (
-        y.min() < 0 or y.max() >= ny or x.min() < 0 or x.max() >= nx
-        or b.min() < 0 or b.max() >= n_bands
+        y.min() < 0
+        or y.max() >= ny
+        or x.min() < 0
+        or x.max() >= nx
+        or b.min() < 0
+        or b.max() >= n_bands
     ):
         raise ValueError(
             f"photon_list has coordinates outside shape={shape}, n_bands={n_bands}; "
@@ -452,9 +453,7 @@ class MKIDDetector:
 
         hot_pixel_fraction = float(hot_pixel_fraction)
         if not (0.0 <= hot_pixel_fraction <= 1.0):
-            raise ValueError(
-                f"hot_pixel_fraction must be in [0, 1] (got {hot_pixel_fraction!r})"
-            )
+            raise ValueError(f"hot_pixel_fraction must be in [0, 1] (got {hot_pixel_fraction!r})")
         self.hot_pixel_fraction = hot_pixel_fraction
         self.hot_pixel_rate_hz = _check_non_negative_finite(hot_pixel_rate_hz, "hot_pixel_rate_hz")
         self.dark_count_rate_hz = _check_non_negative_finite(
@@ -637,9 +636,7 @@ class MKIDDetector:
         return wl_meas, band
 
 
-def _non_paralyzable_keep(
-    pix: np.ndarray, t: np.ndarray, tau: float, span: float
-) -> np.ndarray:
+def _non_paralyzable_keep(pix: np.ndarray, t: np.ndarray, tau: float, span: float) -> np.ndarray:
     """Mask of events surviving a non-paralyzable dead time, per pixel.
 
     Every pixel's first event is detected; each detected event's successor is the

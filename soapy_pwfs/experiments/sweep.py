@@ -60,8 +60,9 @@ def expand_grid(
             if name is not None:
                 labels = {"variant": name, **labels}
             for seed in seeds:
-                points.append(SweepPoint(tuple(sorted(overrides.items())),
-                                         tuple(labels.items()), int(seed)))
+                points.append(
+                    SweepPoint(tuple(sorted(overrides.items())), tuple(labels.items()), int(seed))
+                )
     return points
 
 
@@ -78,8 +79,7 @@ def _point_config(base: Mapping[str, Any], point: SweepPoint, frames: int | None
     return config_from_dict(data)
 
 
-def run_point(base: Mapping[str, Any], point: SweepPoint, frames: int | None,
-              out_dir: str) -> dict:
+def run_point(base: Mapping[str, Any], point: SweepPoint, frames: int | None, out_dir: str) -> dict:
     """Run one point and write its JSON result (used by every scheduler)."""
     import time
 
@@ -100,7 +100,8 @@ def run_point(base: Mapping[str, Any], point: SweepPoint, frames: int | None,
         "mean_strehl": float(np.mean(result.strehl[burn:])),
         "residual_rms_nm": float(np.mean(result.residual_rms_nm[burn:])),
         "residual_rms_nm_last10pct": float(
-            np.mean(result.residual_rms_nm[-max(1, len(result.strehl) // 10):])),
+            np.mean(result.residual_rms_nm[-max(1, len(result.strehl) // 10) :])
+        ),
         "photons_per_frame": [float(p) for p in sim.components.photons_per_band],
         "seconds_per_frame": result.seconds_per_frame,
         "wall_s": time.perf_counter() - t0,
@@ -129,28 +130,60 @@ def _write_tables(out_dir: Path, rows: list[dict]) -> None:
         writer = csv.DictWriter(handle, fieldnames=[*keys, "photons_per_frame"])
         writer.writeheader()
         for row in rows:
-            writer.writerow({**{k: row.get(k, "") for k in keys},
-                             "photons_per_frame": ";".join(f"{p:.6g}" for p in
-                                                           row["photons_per_frame"])})
+            writer.writerow(
+                {
+                    **{k: row.get(k, "") for k in keys},
+                    "photons_per_frame": ";".join(f"{p:.6g}" for p in row["photons_per_frame"]),
+                }
+            )
     tmp.replace(out_dir / "results.csv")
 
-    label_keys = [k for k in keys if k not in {
-        "point_id", "seed", "long_exposure_strehl", "mean_strehl", "residual_rms_nm",
-        "residual_rms_nm_last10pct", "seconds_per_frame", "wall_s", "frames"}]
+    label_keys = [
+        k
+        for k in keys
+        if k
+        not in {
+            "point_id",
+            "seed",
+            "long_exposure_strehl",
+            "mean_strehl",
+            "residual_rms_nm",
+            "residual_rms_nm_last10pct",
+            "seconds_per_frame",
+            "wall_s",
+            "frames",
+        }
+    ]
     groups: dict[tuple, list[dict]] = {}
     for row in rows:
         groups.setdefault(tuple(str(row.get(k, "")) for k in label_keys), []).append(row)
     tmp = out_dir / ".results_mean.csv.tmp"
     with open(tmp, "w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow([*label_keys, "n_seeds", "strehl_mean", "strehl_std",
-                         "residual_rms_nm_mean", "photons_per_frame", "seconds_per_frame"])
+        writer.writerow(
+            [
+                *label_keys,
+                "n_seeds",
+                "strehl_mean",
+                "strehl_std",
+                "residual_rms_nm_mean",
+                "photons_per_frame",
+                "seconds_per_frame",
+            ]
+        )
         for labels, members in sorted(groups.items()):
             s = np.array([m["long_exposure_strehl"] for m in members])
-            writer.writerow([*labels, len(members), f"{s.mean():.5f}", f"{s.std():.5f}",
-                             f"{np.mean([m['residual_rms_nm'] for m in members]):.2f}",
-                             ";".join(f"{p:.6g}" for p in members[0]["photons_per_frame"]),
-                             f"{np.mean([m['seconds_per_frame'] for m in members]):.5f}"])
+            writer.writerow(
+                [
+                    *labels,
+                    len(members),
+                    f"{s.mean():.5f}",
+                    f"{s.std():.5f}",
+                    f"{np.mean([m['residual_rms_nm'] for m in members]):.2f}",
+                    ";".join(f"{p:.6g}" for p in members[0]["photons_per_frame"]),
+                    f"{np.mean([m['seconds_per_frame'] for m in members]):.5f}",
+                ]
+            )
     tmp.replace(out_dir / "results_mean.csv")
 
 
@@ -207,15 +240,25 @@ def run_sweep(
     # Validate every point before running any: a typo must not surface after hours.
     for point in points:
         _point_config(base, point, frames)
-    (out_dir / "sweep.yaml").write_text(yaml.safe_dump(
-        {"config": str(config_path), "grid": {k: list(v) for k, v in grid.items()},
-         "variants": {k: dict(v) for k, v in (variants or {}).items()},
-         "seeds": seed_list, "frames": frames}, sort_keys=False))
+    (out_dir / "sweep.yaml").write_text(
+        yaml.safe_dump(
+            {
+                "config": str(config_path),
+                "grid": {k: list(v) for k, v in grid.items()},
+                "variants": {k: dict(v) for k, v in (variants or {}).items()},
+                "seeds": seed_list,
+                "frames": frames,
+            },
+            sort_keys=False,
+        )
+    )
     done = _finished(out_dir)
     todo = [p for p in points if p.point_id not in done]
     report = progress or (lambda line: None)
-    report(f"sweep: {len(points)} points, {len(points) - len(todo)} already done, "
-           f"{len(todo)} to run ({scheduler})")
+    report(
+        f"sweep: {len(points)} points, {len(points) - len(todo)} already done, "
+        f"{len(todo)} to run ({scheduler})"
+    )
     rows = [done[p.point_id] for p in points if p.point_id in done]
 
     def finished(row: dict) -> None:
@@ -227,9 +270,21 @@ def run_sweep(
             tmp.replace(path)
         rows.append(row)
         _write_tables(out_dir, rows)
-        labels = ", ".join(f"{k}={row[k]}" for k in row if k not in {
-            "point_id", "overrides", "photons_per_frame", "mean_strehl",
-            "residual_rms_nm_last10pct", "wall_s", "frames", "seconds_per_frame"})
+        labels = ", ".join(
+            f"{k}={row[k]}"
+            for k in row
+            if k
+            not in {
+                "point_id",
+                "overrides",
+                "photons_per_frame",
+                "mean_strehl",
+                "residual_rms_nm_last10pct",
+                "wall_s",
+                "frames",
+                "seconds_per_frame",
+            }
+        )
         report(f"[{len(rows)}/{len(points)}] {labels}")
 
     if scheduler == "serial":
@@ -251,8 +306,9 @@ def run_sweep(
             ) from exc
         cluster = LocalCluster(n_workers=1, threads_per_worker=1) if scheduler == "dask" else None
         with Client(cluster if cluster is not None else scheduler) as client:
-            futures = [client.submit(run_point, base, p, frames, str(out_dir), pure=False)
-                       for p in todo]
+            futures = [
+                client.submit(run_point, base, p, frames, str(out_dir), pure=False) for p in todo
+            ]
             for future in as_completed(futures):
                 finished(future.result())
         if cluster is not None:

@@ -137,7 +137,9 @@ class FFTBackend:
         self._plans[key] = made
         return made
 
-    def _make_plan(self, shape: tuple[int, ...], forward: bool, axes: tuple[int, ...]) -> InPlaceFFT:
+    def _make_plan(
+        self, shape: tuple[int, ...], forward: bool, axes: tuple[int, ...]
+    ) -> InPlaceFFT:
         dtype = self.complex_dtype
         if self.use_pyfftw:
             buffer = pyfftw.empty_aligned(shape, dtype=dtype)
@@ -160,8 +162,7 @@ class FFTBackend:
         norm = "backward" if forward else "forward"
 
         def execute() -> None:
-            buffer[...] = transform(buffer, axes=axes, norm=norm, workers=workers,
-                                    overwrite_x=True)
+            buffer[...] = transform(buffer, axes=axes, norm=norm, workers=workers, overwrite_x=True)
 
         return InPlaceFFT(buffer, execute)
 
@@ -172,7 +173,13 @@ class FFTBackend:
         try:
             with _wisdom_lock:
                 pyfftw.import_wisdom(pickle.loads(path.read_bytes()))
-        except (OSError, ValueError, TypeError, pickle.UnpicklingError, EOFError) as exc:  # stale or foreign wisdom is harmless
+        except (
+            OSError,
+            ValueError,
+            TypeError,
+            pickle.UnpicklingError,
+            EOFError,
+        ) as exc:  # stale or foreign wisdom is harmless
             log.debug("ignoring FFTW wisdom %s: %s", path, exc)
 
     def _save_wisdom(self) -> None:

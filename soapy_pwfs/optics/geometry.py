@@ -113,8 +113,8 @@ def make_geometry(
         Edge-to-edge gap between pupil images, detector pixels (>= 0).
     detector_size_px : int, optional
         Detector side in pixels. Default: the smallest side that holds two pupils, the
-        gap between them and half a gap outside each, keeps the layout symmetric and gives an FFT size with no prime factor
-        above 11.
+        gap between them and half a gap outside each, keeps the layout symmetric and
+        gives an FFT size with no prime factor above 11.
 
     Returns
     -------

@@ -64,8 +64,12 @@ def accumulate_intensity(
 
 @numba.njit(cache=True, fastmath=True, nogil=True)
 def fill_row_masked(
-    fields: np.ndarray, item_field: np.ndarray, item_group: np.ndarray, mask_x: np.ndarray,
-    out: np.ndarray, count: int,
+    fields: np.ndarray,
+    item_field: np.ndarray,
+    item_group: np.ndarray,
+    mask_x: np.ndarray,
+    out: np.ndarray,
+    count: int,
 ) -> None:  # pragma: no cover - compiled; tested through the propagation it serves
     """out[i] = fields[item_field[i]] * mask_x[item_group[i]][None, :]."""
     ny = out.shape[1]
@@ -83,8 +87,12 @@ def fill_row_masked(
 
 @numba.njit(cache=True, fastmath=True, nogil=True)
 def fill_column_masked(
-    rows: np.ndarray, item_source: np.ndarray, item_point: np.ndarray, mask_y: np.ndarray,
-    out: np.ndarray, count: int,
+    rows: np.ndarray,
+    item_source: np.ndarray,
+    item_point: np.ndarray,
+    mask_y: np.ndarray,
+    out: np.ndarray,
+    count: int,
 ) -> None:  # pragma: no cover - compiled; tested through the propagation it serves
     """out[j] = rows[item_source[j]] * mask_y[item_point[j]][:, None]."""
     ny = out.shape[1]

@@ -9,6 +9,7 @@ propagated together through one batched FFT plan.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 import numpy as np
@@ -60,7 +61,7 @@ class PolychromaticPyramid:
         waves = [float(w) for w in wavelengths_nm]
         if not waves:
             raise ParameterError("wavelengths_nm", "needs at least one band")
-        if any(b <= a for a, b in zip(waves, waves[1:], strict=False)):
+        if any(b <= a for a, b in itertools.pairwise(waves)):
             raise ParameterError(
                 "wavelengths_nm", f"must be strictly increasing, one entry per band (got {waves})"
             )

@@ -182,10 +182,15 @@ class PyramidPropagator:
         self._mask_y = np.exp(-2j * np.pi * shift * np.abs(vy) / size).astype(cdt)
         self._mask_x = np.exp(-2j * np.pi * shift * np.abs(vx) / size).astype(cdt)
         if method == "direct":
-            tilt = 2.0 * np.pi * (
-                self.points_px[:, 0, None, None] * grid[None, :, None]
-                + self.points_px[:, 1, None, None] * grid[None, None, :]
-            ) / size
+            tilt = (
+                2.0
+                * np.pi
+                * (
+                    self.points_px[:, 0, None, None] * grid[None, :, None]
+                    + self.points_px[:, 1, None, None] * grid[None, None, :]
+                )
+                / size
+            )
             self._tilts = np.exp(1j * tilt[(slice(None), *self._pupil_slice)]).astype(cdt)
 
         if method == "separable":
@@ -225,8 +230,9 @@ class PyramidPropagator:
             if rows:
                 r = np.array(rows, dtype=np.int64)
                 c = np.array(cols, dtype=np.int64)
-                chunks.append((r[:, 0].copy(), r[:, 1].copy(), c[:, 0].copy(), c[:, 1].copy(),
-                               c[:, 2].copy()))
+                chunks.append(
+                    (r[:, 0].copy(), r[:, 1].copy(), c[:, 0].copy(), c[:, 1].copy(), c[:, 2].copy())
+                )
                 rows.clear()
                 cols.clear()
 
@@ -256,11 +262,18 @@ class PyramidPropagator:
         ):
             row_plan = self.backend.plan((len(row_field), size, size), False, axes=(-1,))
             col_plan = self.backend.plan((len(col_point), size, size), False, axes=(-2,))
-            fill_row_masked(fields, row_field, row_group, self._group_mask_x,
-                            row_plan.buffer, len(row_field))
+            fill_row_masked(
+                fields, row_field, row_group, self._group_mask_x, row_plan.buffer, len(row_field)
+            )
             row_plan.execute()
-            fill_column_masked(row_plan.buffer, col_source, col_point, self._mask_y,
-                               col_plan.buffer, len(col_point))
+            fill_column_masked(
+                row_plan.buffer,
+                col_source,
+                col_point,
+                self._mask_y,
+                col_plan.buffer,
+                len(col_point),
+            )
             col_plan.execute()
             accumulate_intensity(col_plan.buffer, col_field, len(col_field), intensity)
         return intensity
@@ -279,7 +292,9 @@ class PyramidPropagator:
 
     def _fields_per_batch(self) -> int:
         item_bytes = self.fft_size**2 * np.dtype(self.backend.complex_dtype).itemsize
-        return max(self.n_bands, (8 * self.chunk_bytes // item_bytes) // self.n_bands * self.n_bands)
+        return max(
+            self.n_bands, (8 * self.chunk_bytes // item_bytes) // self.n_bands * self.n_bands
+        )
 
     # ------------------------------------------------------------ propagation
     def intensities(self, opd_nm: np.ndarray, binned: bool = True) -> np.ndarray:
@@ -340,7 +355,9 @@ class PyramidPropagator:
             return self._propagate_separable(fields, n_fields)
 
         # Every (field, modulation point) pair is one inverse FFT.
-        field_index = np.repeat(np.arange(n_fields), self.n_points[np.tile(np.arange(self.n_bands), len(opd))])
+        field_index = np.repeat(
+            np.arange(n_fields), self.n_points[np.tile(np.arange(self.n_bands), len(opd))]
+        )
         point_index = np.concatenate(
             [
                 np.arange(self._first_point[b], self._first_point[b + 1])
@@ -354,8 +371,15 @@ class PyramidPropagator:
         for lo in range(0, len(field_index), per_chunk):
             hi = min(lo + per_chunk, len(field_index))
             f_idx = field_index[lo:hi]
-            self._fill(fields, f_idx, point_index[lo:hi], self._mask_x, self._mask_y,
-                       inverse.buffer, hi - lo)
+            self._fill(
+                fields,
+                f_idx,
+                point_index[lo:hi],
+                self._mask_x,
+                self._mask_y,
+                inverse.buffer,
+                hi - lo,
+            )
             inverse.execute()
             self._accumulate(inverse.buffer, f_idx, hi - lo, intensity)
         return intensity
@@ -449,9 +473,7 @@ class Pyramid:
         if not diameter_m > 0:
             raise ParameterError("diameter_m", f"must be > 0 (got {diameter_m})")
         if not modulation_arcsec >= 0:
-            raise ParameterError(
-                "modulation_arcsec", f"must be >= 0 (got {modulation_arcsec})"
-            )
+            raise ParameterError("modulation_arcsec", f"must be >= 0 (got {modulation_arcsec})")
         self.wavelength_nm = float(wavelength_nm)
         self.diameter_m = float(diameter_m)
         self.modulation_arcsec = float(modulation_arcsec)
@@ -473,9 +495,7 @@ class Pyramid:
         if n_modulation_points is None:
             n_modulation_points = default_modulation_points(self.modulation_lambda_over_d)
         if int(n_modulation_points) < 1:
-            raise ParameterError(
-                "n_modulation_points", f"must be >= 1 (got {n_modulation_points})"
-            )
+            raise ParameterError("n_modulation_points", f"must be >= 1 (got {n_modulation_points})")
         self.n_modulation_points = int(n_modulation_points)
         if pupil is None:
             pupil = circular_pupil(geometry.n_phase, central_obstruction)

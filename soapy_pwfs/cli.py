@@ -1,4 +1,4 @@
-"""Command line: ``soapy_pwfs run | info | bench | sweep | plot | cache``.
+"""Command line: ``soapy_pwfs run | info | bench | sweep | flux | plot | cache``.
 
 Only this module prints. Configuration and parameter errors end the program with one
 line on stderr naming the key, and exit status 2, without a traceback.
@@ -63,12 +63,17 @@ def _parse_overrides(pairs: list[str]) -> dict:
 def _load(args) -> object:
     from soapy_pwfs.config import load_config
 
+    from soapy_pwfs.config.validate import sampling_warnings
+
     overrides = _parse_overrides(getattr(args, "set", []))
     if getattr(args, "frames", None) is not None:
         overrides["loop.frames"] = args.frames
     if getattr(args, "seed", None) is not None:
         overrides["seed"] = args.seed
-    return load_config(args.config, overrides)
+    config = load_config(args.config, overrides)
+    for line in sampling_warnings(config):
+        print(f"soapy_pwfs: warning: {line}", file=sys.stderr)
+    return config
 
 
 def cmd_info(args) -> int:
@@ -209,6 +214,16 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_flux(args) -> int:
+    """Magnitude -> photons per frame per band (table and figure)."""
+    from soapy_pwfs.analysis.figures import magnitude_flux_figure
+
+    config = _load(args)
+    for path in magnitude_flux_figure(config, Path(args.out)):
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_plot(args) -> int:
     """Compare run folders on one figure."""
     from soapy_pwfs.analysis.figures import compare_runs
@@ -300,6 +315,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="serial, processes, or a Dask scheduler address (tcp://host:8786)",
     )
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("flux", help="magnitude -> photons per frame per band (CSV + PNG)")
+    with_config(p)
+    p.add_argument("--out", default="runs/flux", help="output folder")
+    p.set_defaults(func=cmd_flux)
 
     p = sub.add_parser("plot", help="compare run folders (residual and Strehl vs frame)")
     p.add_argument("runs", nargs="+", help="run folders written by soapy_pwfs run")

@@ -59,3 +59,16 @@ def test_run_writes_the_run_folder(tmp_path):
         assert (out_dir / name).exists(), name
     resolved = yaml.safe_load((out_dir / "config.yaml").read_text())
     assert resolved["seed"] == 7 and resolved["wfs"]["modulation_arcsec"] == 0.3
+
+
+def test_flux_command_writes_the_magnitude_table(tmp_path):
+    import numpy as np
+
+    out = run_cli("flux", "conf/mkid_500_1700.yaml", "--out", str(tmp_path))
+    assert out.returncode == 0, out.stderr
+    table = np.loadtxt(tmp_path / "magnitude_flux.csv", delimiter=",", skiprows=1)
+    mags, photons = table[:, 0], table[:, 1:]
+    i0, i5 = np.flatnonzero(mags == 0)[0], np.flatnonzero(mags == 5)[0]
+    assert np.allclose(photons[i5] / photons[i0], 0.01, rtol=1e-9)  # 5 mag = factor 100
+    assert np.allclose(photons[:, 0], photons[:, 1])  # the paper's equal-flux model
+    assert (tmp_path / "magnitude_flux.png").exists()

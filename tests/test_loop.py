@@ -93,3 +93,16 @@ def test_same_seed_same_result_and_different_seed_differs():
     assert np.array_equal(a.last_frames, b.last_frames)
     c = Simulation(cfg, components=components).run(seed=99)
     assert not np.array_equal(a.last_frames, c.last_frames)
+
+
+def test_single_and_double_precision_loops_agree():
+    """complex64 is the default; it must not change the science result: over 60 frames
+    of the reduced loop the long-exposure Strehl agrees with complex128 within 1e-3."""
+    results = {}
+    for precision in ("single", "double"):
+        cfg = config_from_dict(small(numerics={"precision": precision, "cache": False},
+                                     loop={"frames": 60, "burn_in_frames": 20}))
+        results[precision] = Simulation(cfg).run()
+    a, b = results["single"], results["double"]
+    assert abs(a.long_exposure_strehl - b.long_exposure_strehl) < 1e-3
+    assert np.allclose(a.residual_rms_nm, b.residual_rms_nm, rtol=1e-3)

@@ -135,3 +135,49 @@ def compare_runs(run_dirs: list[Path], out: Path, smooth: int = 50) -> Path:
     ax2.grid(alpha=0.3)
     _save(fig, Path(out))
     return Path(out)
+
+
+def magnitude_flux_figure(config, out_dir: Path, magnitudes=None) -> list[Path]:
+    """The paper's "magnitude vs detected flux" conversion for a configuration.
+
+    Writes ``magnitude_flux.csv`` (magnitude, photons per frame per band) and
+    ``magnitude_flux.png``.
+    """
+    from dataclasses import replace
+
+    from soapy_pwfs.build import photons_for
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    mags = np.arange(0.0, 16.5, 0.5) if magnitudes is None else np.asarray(magnitudes)
+    rows = []
+    for m in mags:
+        cfg = replace(
+            config,
+            photometry=replace(config.photometry, magnitude=float(m), photons_per_frame=None),
+        )
+        rows.append(photons_for(cfg))
+    table = np.array(rows)
+    waves = config.wfs.wavelengths_nm
+    csv_path = out_dir / "magnitude_flux.csv"
+    header = "magnitude," + ",".join(f"photons_per_frame_{w:g}nm" for w in waves)
+    np.savetxt(
+        csv_path,
+        np.column_stack([mags, table]),
+        delimiter=",",
+        header=header,
+        comments="",
+        fmt="%.6g",
+    )
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for i, w in enumerate(waves):
+        ax.semilogy(mags, table[:, i], label=f"{w:g} nm")
+    ax.semilogy(mags, table.sum(axis=1), "k--", label="all bands")
+    ax.set_xlabel(f"guide star magnitude ({config.photometry.reference_band})")
+    ax.set_ylabel(f"photons per frame at the WFS ({config.loop.frame_rate_hz:g} Hz)")
+    ax.set_title(f"{config.photometry.model} photometry, D = {config.telescope.diameter_m:g} m")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    png = out_dir / "magnitude_flux.png"
+    _save(fig, png)
+    return [csv_path, png]

@@ -12,6 +12,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import yaml
 
+from soapy_pwfs.experiments.sweep import MEAN_COLUMNS
+
 
 def plot_sweep(out_dir: Path) -> list[Path]:
     """Plot ``results_mean.csv`` of a sweep folder; returns the figure paths."""
@@ -25,20 +27,7 @@ def plot_sweep(out_dir: Path) -> list[Path]:
     x_key = axes[0]
     with open(table) as handle:
         rows = list(csv.DictReader(handle))
-    curve_keys = [
-        k
-        for k in rows[0]
-        if k
-        not in {
-            x_key,
-            "n_seeds",
-            "strehl_mean",
-            "strehl_std",
-            "residual_rms_nm_mean",
-            "photons_per_frame",
-            "seconds_per_frame",
-        }
-    ]
+    curve_keys = [k for k in rows[0] if k != x_key and k not in MEAN_COLUMNS]
     curves: dict[str, list[tuple[float, float, float]]] = {}
     for row in rows:
         label = ", ".join(row[k] for k in curve_keys) or "all"

@@ -149,3 +149,35 @@ def validate(config: SimulationConfig) -> None:
             f"{config.dm.n_modes} modes cannot be represented on ~{n_pupil:.0f} pupil pixels; "
             "raise wfs.oversampling or lower dm.n_modes",
         )
+
+
+#: Smallest r0(lambda) / phase pixel seen to keep a loop sensing at lambda stable over
+#: 5000 frames: 500 nm at 10 cm pixels (ratio 1.2) drifted by whole waves, 500 nm at
+#: 5 cm (2.4) and 1700 nm at 10 cm (5.2) held (docs/model_choices.md).
+MIN_R0_PER_PIXEL = 2.0
+
+
+def sampling_warnings(config: SimulationConfig) -> list[str]:
+    """Advice that does not stop a run: sensing bands too coarsely sampled for r0."""
+    from soapy_pwfs.atmosphere import r0_at_wavelength
+
+    wfs = config.wfs
+    pixel_m = config.telescope.diameter_m / (wfs.detector_pupil_px * wfs.oversampling)
+    if config.control.scheme == "single":
+        bands = [wfs.wavelengths_nm[config.control.band]]
+    else:
+        bands = list(wfs.wavelengths_nm)
+    ratios = {w: r0_at_wavelength(config.atmosphere.r0_500nm_m, w) / pixel_m for w in bands}
+    if all(r < MIN_R0_PER_PIXEL for r in ratios.values()):
+        worst = min(ratios, key=ratios.get)
+        needed = math.ceil(
+            MIN_R0_PER_PIXEL * config.telescope.diameter_m
+            / r0_at_wavelength(config.atmosphere.r0_500nm_m, worst)
+            / wfs.detector_pupil_px
+        )
+        return [
+            f"wfs.oversampling: r0({worst:g} nm) is only {ratios[worst]:.1f} phase pixels; a "
+            f"loop sensing only there drifts by whole waves over thousands of frames. Use "
+            f"wfs.oversampling >= {needed} or add a longer band (combined scheme)."
+        ]
+    return []

@@ -27,6 +27,16 @@ from soapy_pwfs.config.loader import apply_override, config_from_dict
 
 Report = Callable[[str], None]
 
+#: Columns of results_mean.csv after the grid labels.
+MEAN_COLUMNS = (
+    "n_seeds",
+    "strehl_mean",
+    "strehl_std",
+    "residual_rms_nm_mean",
+    "photons_per_frame",
+    "seconds_per_frame",
+)
+
 
 @dataclass(frozen=True)
 class SweepPoint:
@@ -160,17 +170,7 @@ def _write_tables(out_dir: Path, rows: list[dict]) -> None:
     tmp = out_dir / ".results_mean.csv.tmp"
     with open(tmp, "w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(
-            [
-                *label_keys,
-                "n_seeds",
-                "strehl_mean",
-                "strehl_std",
-                "residual_rms_nm_mean",
-                "photons_per_frame",
-                "seconds_per_frame",
-            ]
-        )
+        writer.writerow([*label_keys, *MEAN_COLUMNS])
         for labels, members in sorted(groups.items()):
             s = np.array([m["long_exposure_strehl"] for m in members])
             writer.writerow(

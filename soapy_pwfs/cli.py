@@ -62,7 +62,6 @@ def _parse_overrides(pairs: list[str]) -> dict:
 
 def _load(args) -> object:
     from soapy_pwfs.config import load_config
-
     from soapy_pwfs.config.validate import sampling_warnings
 
     overrides = _parse_overrides(getattr(args, "set", []))

@@ -111,12 +111,17 @@ def test_infinite_resolving_power_is_accepted_in_yaml(tmp_path):
 def test_coarse_sampling_for_a_short_band_warns_but_combined_does_not():
     from soapy_pwfs.config.validate import sampling_warnings
 
-    single500 = config_from_dict({"wfs": {"wavelengths_nm": [500, 1700]},
-                                  "control": {"scheme": "single", "band": 0}})
+    single500 = config_from_dict(
+        {"wfs": {"wavelengths_nm": [500, 1700]}, "control": {"scheme": "single", "band": 0}}
+    )
     warnings = sampling_warnings(single500)
     assert len(warnings) == 1 and "wfs.oversampling >= 4" in warnings[0]
-    fine = config_from_dict({"wfs": {"wavelengths_nm": [500, 1700], "oversampling": 4},
-                             "control": {"scheme": "single", "band": 0}})
+    fine = config_from_dict(
+        {
+            "wfs": {"wavelengths_nm": [500, 1700], "oversampling": 4},
+            "control": {"scheme": "single", "band": 0},
+        }
+    )
     assert sampling_warnings(fine) == []
     combined = config_from_dict({"wfs": {"wavelengths_nm": [500, 1700]}})
     assert sampling_warnings(combined) == []

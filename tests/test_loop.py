@@ -97,11 +97,17 @@ def test_same_seed_same_result_and_different_seed_differs():
 
 def test_single_and_double_precision_loops_agree():
     """complex64 is the default; it must not change the science result: over 60 frames
-    of the reduced loop the long-exposure Strehl agrees with complex128 within 1e-3."""
+    of the reduced loop the long-exposure Strehl agrees with complex128 within 1e-3.
+    Photon noise is off: Poisson draws around means that differ by 1e-7 diverge."""
     results = {}
     for precision in ("single", "double"):
-        cfg = config_from_dict(small(numerics={"precision": precision, "cache": False},
-                                     loop={"frames": 60, "burn_in_frames": 20}))
+        cfg = config_from_dict(
+            small(
+                numerics={"precision": precision, "cache": False},
+                loop={"frames": 60, "burn_in_frames": 20},
+                detector={"photon_noise": False},
+            )
+        )
         results[precision] = Simulation(cfg).run()
     a, b = results["single"], results["double"]
     assert abs(a.long_exposure_strehl - b.long_exposure_strehl) < 1e-3

@@ -88,6 +88,7 @@ def wfs_case(
                 inverse.execute()
 
         floor_ms = _median_ms(floor, repeats)
+        own_fft_ms = _own_fft_ms(prop, repeats) if prop.method == "separable" else None
     return {
         "case": "wfs",
         "detector_pupil_px": detector_pupil_px,
@@ -104,9 +105,36 @@ def wfs_case(
         "ms_per_point": frame_ms / n_items,
         "floor_ms_per_point": floor_ms / (n_chunks * per_chunk),
         "ratio_to_floor": frame_ms / floor_ms,
+        "own_fft_ms": own_fft_ms,
+        "ratio_to_own_fft": frame_ms / own_fft_ms if own_fft_ms else None,
         "setup_s": setup_s,
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
+
+
+def _own_fft_ms(prop, repeats: int) -> float:
+    """The separable path's own row and column FFTs alone, on its worker threads."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    schedule = prop._separable_schedule(1)
+    workers = prop._workers()
+    size = prop.fft_size
+
+    def run(backend, part) -> None:
+        for row_field, _, _, col_point, _ in part:
+            backend.plan((len(row_field), size, size), False, axes=(-1,)).execute()
+            backend.plan((len(col_point), size, size), False, axes=(-2,)).execute()
+
+    with ThreadPoolExecutor(max_workers=len(workers)) as pool:
+
+        def all_parts() -> None:
+            futures = [
+                pool.submit(run, w, schedule[i :: len(workers)]) for i, w in enumerate(workers)
+            ]
+            for f in futures:
+                f.result()
+
+        return _median_ms(all_parts, repeats)
 
 
 def loop_case(config_path: str, frames: int) -> dict:

@@ -338,7 +338,8 @@ def build(
         config.science.wavelength_nm,
         config.science.padding,
         config.loop.burn_in_frames,
-        backend=pyramid.backend,
+        # single-threaded like the WFS workers, so no FFTW thread spins between them
+        backend=FFTBackend(config.numerics.precision, threads=1),
     )
     return Components(
         config,

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -115,22 +116,29 @@ class Simulation:
         keep_modes = cfg.output.save_modal_telemetry
         true_modes = np.zeros((n_frames, c.dm.n_modes), np.float32) if keep_modes else None
         measured = np.zeros((n_frames, c.dm.n_modes), np.float32) if keep_modes else None
-        cm = c.control.matrix
+        # float32 halves the matrix-vector product; slopes carry ~1e-4 photon noise.
+        cm = c.control.matrix.astype(np.float32)
         commands = integrator.commands
         frames_out = None
         start = time.perf_counter()
         done = 0
         interrupted = False
+        side = ThreadPoolExecutor(max_workers=1)
         try:
             for k in range(n_frames):
                 if k:
                     c.atmosphere.step()
                 residual = c.atmosphere.opd_nm() - c.dm.opd_nm(commands)
-                strehl = c.science.record(residual)
-                frames_out, slopes = c.sensor.measure(residual, rng)
-                estimate = cm @ slopes
+                # The science image and the telemetry projection do not feed the loop:
+                # they run beside the WFS (their FFT and BLAS calls release the GIL).
+                science = side.submit(c.science.record, residual)
                 if keep_modes:
-                    true_modes[k] = c.dm.project(residual)
+                    truth = side.submit(c.dm.project, residual)
+                frames_out, slopes = c.sensor.measure(residual, rng)
+                estimate = cm @ slopes.astype(cm.dtype)
+                strehl = science.result()
+                if keep_modes:
+                    true_modes[k] = truth.result()
                     measured[k] = estimate
                 commands = integrator.step(estimate)
                 done = k + 1
@@ -139,6 +147,8 @@ class Simulation:
         except KeyboardInterrupt:
             # Finished frames are kept: the caller writes what was done.
             interrupted = True
+        finally:
+            side.shutdown(wait=True)
         elapsed = time.perf_counter() - start
         if keep_modes:
             true_modes, measured = true_modes[:done], measured[:done]

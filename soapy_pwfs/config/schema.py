@@ -231,7 +231,13 @@ class NumericsConfig:
         "single", "FFT precision: single (complex64) or double.", "", choices=("single", "double")
     )
     threads: int | None = spec(None, "FFT threads; null: all cores.", "", ge=1)
-    chunk_mib: float = spec(4.0, "FFT buffer per batched inverse transform.", "MiB", gt=0)
+    chunk_mib: float = spec(
+        1.0,
+        "FFT buffer per batched inverse transform (1 MiB: 4 transforms at 176^2 "
+        "stay in cache; 4 MiB was 20 % slower).",
+        "MiB",
+        gt=0,
+    )
     kernels: str = spec("numba", "Inner loops: numba or numpy.", "", choices=("numba", "numpy"))
     cache: bool = spec(True, "Cache KL basis and interaction matrices on disk.")
 

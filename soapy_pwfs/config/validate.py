@@ -171,7 +171,8 @@ def sampling_warnings(config: SimulationConfig) -> list[str]:
     if all(r < MIN_R0_PER_PIXEL for r in ratios.values()):
         worst = min(ratios, key=ratios.get)
         needed = math.ceil(
-            MIN_R0_PER_PIXEL * config.telescope.diameter_m
+            MIN_R0_PER_PIXEL
+            * config.telescope.diameter_m
             / r0_at_wavelength(config.atmosphere.r0_500nm_m, worst)
             / wfs.detector_pupil_px
         )

@@ -109,6 +109,53 @@ def fill_column_masked(
                 oy[x] = ry[x] * b
 
 
+@numba.njit(cache=True, fastmath=True, nogil=True)
+def accumulate_binned_intensity(
+    pupil_fields: np.ndarray,
+    item_field: np.ndarray,
+    count: int,
+    intensity: np.ndarray,
+    factor: int,
+) -> None:  # pragma: no cover - compiled; tested through the propagation it serves
+    """intensity[f][y // factor, x // factor] += |pupil_fields[i][y, x]|^2.
+
+    Binning while accumulating skips a full-resolution intensity array and a
+    reshape-sum per frame.
+    """
+    nyb = intensity.shape[1]
+    nxb = intensity.shape[2]
+    for i in range(count):
+        acc = intensity[item_field[i]]
+        z = pupil_fields[i]
+        for yb in range(nyb):
+            ay = acc[yb]
+            for dy in range(factor):
+                zy = z[yb * factor + dy]
+                for xb in range(nxb):
+                    s = 0.0
+                    for dx in range(factor):
+                        v = zy[xb * factor + dx]
+                        s += v.real * v.real + v.imag * v.imag
+                    ay[xb] += s
+
+
+@numba.njit(cache=True, fastmath=True, nogil=True)
+def write_pupil_field(
+    out: np.ndarray,
+    row0: int,
+    col0: int,
+    amplitude: np.ndarray,
+    opd_nm: np.ndarray,
+    phase_per_nm: float,
+) -> None:  # pragma: no cover - compiled; tested through the propagation it serves
+    """out[row0:, col0:] = amplitude * exp(i phase_per_nm * opd), the rest untouched."""
+    n = opd_nm.shape[0]
+    for y in range(n):
+        for x in range(opd_nm.shape[1]):
+            phase = phase_per_nm * opd_nm[y, x]
+            out[row0 + y, col0 + x] = amplitude[y, x] * (np.cos(phase) + 1j * np.sin(phase))
+
+
 def fill_masked_fields_numpy(fields, item_field, item_point, mask_x, mask_y, out, count):
     """NumPy twin of :func:`fill_masked_fields`."""
     sel = slice(0, count)

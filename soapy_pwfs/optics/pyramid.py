@@ -46,7 +46,7 @@ from soapy_pwfs.optics.geometry import (
     circular_pupil,
     lambda_over_d_rad,
 )
-from soapy_pwfs.optics.kernels import KERNELS
+from soapy_pwfs.optics.kernels import KERNELS, write_pupil_field
 
 Method = Literal["shifted_mask", "separable", "direct"]
 
@@ -56,7 +56,7 @@ FIELD_MARGIN_LAMBDA_OVER_D = 3.0
 
 #: Default bytes of FFT buffer per batched inverse transform (a few FFTs that stay in
 #: the last-level cache while they are filled, transformed and accumulated).
-DEFAULT_CHUNK_BYTES = 4 * 2**20
+DEFAULT_CHUNK_BYTES = 2**20
 
 
 def default_modulation_points(radius_lambda_over_d: float) -> int:
@@ -196,6 +196,8 @@ class PyramidPropagator:
         if method == "separable":
             self._make_row_groups()
         self._schedules: dict[int, list] = {}
+        self._worker_backends: list[FFTBackend] | None = None
+        self._pool = None
 
         # |IFFT(FFT(E) mask)|^2 summed over the grid is size^4 sum|E|^2 per point.
         energy = float(np.sum(self._pupil_amplitude**2))
@@ -248,20 +250,66 @@ class PyramidPropagator:
         self._schedules[n_opd] = chunks
         return chunks
 
-    def _propagate_separable(self, fields: np.ndarray, n_fields: int) -> np.ndarray:
+    def _workers(self) -> list[FFTBackend]:
+        """One single-threaded FFT backend per worker thread (own plans and buffers)."""
+        if self._worker_backends is None:
+            b = self.backend
+            self._worker_backends = [
+                FFTBackend(b.precision, 1, b.planner, b.use_pyfftw, b.wisdom_file)
+                for _ in range(b.threads)
+            ]
+        return self._worker_backends
+
+    def _propagate_separable(
+        self, fields: np.ndarray, n_fields: int, bin_factor: int = 1
+    ) -> np.ndarray:
+        """Row stage shared by +-theta, column stage per point, on worker threads.
+
+        Each worker runs whole chunks with single-threaded FFTW plans: on small
+        batches that beats multi-threaded FFTW, and the numba loops (which release
+        the GIL) run in parallel too.
+        """
+        schedule = self._separable_schedule(n_fields // self.n_bands)
+        workers = self._workers()
+        side = self.fft_size // bin_factor
+        shape = (n_fields, side, side)
+        if len(workers) == 1 or len(schedule) == 1:
+            return self._run_chunks(workers[0], fields, schedule, shape, bin_factor)
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=len(workers))
+        parts = [schedule[i :: len(workers)] for i in range(len(workers))]
+        futures = [
+            self._pool.submit(self._run_chunks, w, fields, part, shape, bin_factor)
+            for w, part in zip(workers, parts, strict=True)
+            if part
+        ]
+        results = [f.result() for f in futures]
+        total = results[0]
+        for other in results[1:]:
+            total += other
+        return total
+
+    def _run_chunks(
+        self,
+        backend: FFTBackend,
+        fields: np.ndarray,
+        chunks: list,
+        shape: tuple[int, int, int],
+        bin_factor: int,
+    ) -> np.ndarray:
         from soapy_pwfs.optics.kernels import (
-            accumulate_intensity,
+            accumulate_binned_intensity,
             fill_column_masked,
             fill_row_masked,
         )
 
         size = self.fft_size
-        intensity = np.zeros((n_fields, size, size), dtype=self.backend.real_dtype)
-        for row_field, row_group, col_source, col_point, col_field in self._separable_schedule(
-            n_fields // self.n_bands
-        ):
-            row_plan = self.backend.plan((len(row_field), size, size), False, axes=(-1,))
-            col_plan = self.backend.plan((len(col_point), size, size), False, axes=(-2,))
+        intensity = np.zeros(shape, dtype=backend.real_dtype)
+        for row_field, row_group, col_source, col_point, col_field in chunks:
+            row_plan = backend.plan((len(row_field), size, size), False, axes=(-1,))
+            col_plan = backend.plan((len(col_point), size, size), False, axes=(-2,))
             fill_row_masked(
                 fields, row_field, row_group, self._group_mask_x, row_plan.buffer, len(row_field)
             )
@@ -275,7 +323,9 @@ class PyramidPropagator:
                 len(col_point),
             )
             col_plan.execute()
-            accumulate_intensity(col_plan.buffer, col_field, len(col_field), intensity)
+            accumulate_binned_intensity(
+                col_plan.buffer, col_field, len(col_field), intensity, bin_factor
+            )
         return intensity
 
     # ------------------------------------------------------------------ sizes
@@ -326,33 +376,47 @@ class PyramidPropagator:
         out_side = size // self.geometry.oversampling if binned else size
         result = np.empty((len(opd), self.n_bands, out_side, out_side), dtype=float)
         per_batch = max(1, self._fields_per_batch() // self.n_bands)
+        bin_factor = self.geometry.oversampling if binned else 1
         for start in range(0, len(opd), per_batch):
             stop = min(start + per_batch, len(opd))
-            images = self._propagate(opd[start:stop])
-            images = images.reshape(stop - start, self.n_bands, size, size)
-            images *= self._norm[None, :, None, None]
-            if binned:
-                images = bin_image(images, self.geometry.oversampling)
-            result[start:stop] = images
+            images = self._propagate(opd[start:stop], bin_factor)
+            images = images.reshape(stop - start, self.n_bands, *images.shape[-2:])
+            if images.shape[-1] != out_side:  # methods that accumulate at full resolution
+                images = bin_image(images, bin_factor)
+            result[start:stop] = images * self._norm[None, :, None, None]
         return result
 
-    def _propagate(self, opd: np.ndarray) -> np.ndarray:
-        """Sum over modulation points of |pupil field|^2, (N*band, size, size), unscaled."""
+    def _propagate(self, opd: np.ndarray, bin_factor: int = 1) -> np.ndarray:
+        """Sum over modulation points of |pupil field|^2, (N*band, side, side), unscaled.
+
+        The separable path bins by ``bin_factor`` while accumulating; the others
+        return full-resolution images.
+        """
         n_fields = len(opd) * self.n_bands
         size = self.fft_size
         if self.method == "direct":
             return self._propagate_direct(opd)
-        forward = self.backend.plan((n_fields, size, size), forward=True)
+        # The separable path runs every FFT single-threaded on its own worker threads:
+        # FFTW's threads spin after a multi-threaded transform and would steal the cores
+        # the workers need next (measured: 12.9 vs 7.6 ms per two-band frame).
+        fwd_backend = self._workers()[0] if self.method == "separable" else self.backend
+        forward = fwd_backend.plan((n_fields, size, size), forward=True)
         fields = forward.buffer
         fields[...] = 0
-        rows, cols = self._pupil_slice
+        start = self.geometry.input_start_px
         for i, screen in enumerate(opd):
             for band in range(self.n_bands):
-                phase = screen * self._phase_per_nm[band]
-                fields[i * self.n_bands + band, rows, cols] = self._pupil_ramp * np.exp(1j * phase)
+                write_pupil_field(
+                    fields[i * self.n_bands + band],
+                    start,
+                    start,
+                    self._pupil_ramp,
+                    screen,
+                    float(self._phase_per_nm[band]),
+                )
         forward.execute()
         if self.method == "separable":
-            return self._propagate_separable(fields, n_fields)
+            return self._propagate_separable(fields, n_fields, bin_factor)
 
         # Every (field, modulation point) pair is one inverse FFT.
         field_index = np.repeat(

@@ -121,9 +121,12 @@ def _own_fft_ms(prop, repeats: int) -> float:
     size = prop.fft_size
 
     def run(backend, part) -> None:
-        for row_field, _, _, col_point, _ in part:
-            backend.plan((len(row_field), size, size), False, axes=(-1,)).execute()
-            backend.plan((len(col_point), size, size), False, axes=(-2,)).execute()
+        for row_field, _, _, pair_group, _ in part:
+            row = backend.plan((len(row_field), size, size), False, axes=(-1,))
+            row.execute()
+            if len(pair_group):
+                backend.plan((len(pair_group), size, size), False, axes=(-2,)).execute()
+            backend.plan((len(row_field), size, size), False, axes=(-2,), on=row).execute()
 
     with ThreadPoolExecutor(max_workers=len(workers)) as pool:
 

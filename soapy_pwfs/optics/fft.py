@@ -123,27 +123,44 @@ class FFTBackend:
         return f"{lib}/{self.precision}/{self.threads} threads"
 
     def plan(
-        self, shape: tuple[int, ...], forward: bool, axes: tuple[int, ...] = (-2, -1)
+        self,
+        shape: tuple[int, ...],
+        forward: bool,
+        axes: tuple[int, ...] = (-2, -1),
+        on: InPlaceFFT | None = None,
     ) -> InPlaceFFT:
         """Return the cached in-place plan for ``shape`` (batch axes first).
 
-        ``axes`` selects a 2-D transform (default) or 1-D transforms along one axis.
+        ``axes`` selects a 2-D transform (default) or 1-D transforms along one axis;
+        ``on`` makes the plan transform the buffer of another plan (two stages of
+        one algorithm sharing memory).
         """
-        key = (tuple(int(s) for s in shape), bool(forward), tuple(axes))
+        key = (
+            tuple(int(s) for s in shape),
+            bool(forward),
+            tuple(axes),
+            None if on is None else id(on.buffer),
+        )
         cached = self._plans.get(key)
         if cached is not None:
             return cached
-        made = self._make_plan(key[0], forward, tuple(axes))
+        made = self._make_plan(key[0], forward, tuple(axes), None if on is None else on.buffer)
         self._plans[key] = made
         return made
 
     def _make_plan(
-        self, shape: tuple[int, ...], forward: bool, axes: tuple[int, ...]
+        self,
+        shape: tuple[int, ...],
+        forward: bool,
+        axes: tuple[int, ...],
+        buffer: np.ndarray | None = None,
     ) -> InPlaceFFT:
         dtype = self.complex_dtype
         if self.use_pyfftw:
-            buffer = pyfftw.empty_aligned(shape, dtype=dtype)
-            buffer[...] = 0
+            if buffer is None:
+                buffer = pyfftw.empty_aligned(shape, dtype=dtype)
+                buffer[...] = 0
+            saved = buffer.copy()  # planning with FFTW_MEASURE overwrites the buffer
             fftw = pyfftw.FFTW(
                 buffer,
                 buffer,
@@ -152,10 +169,12 @@ class FFTBackend:
                 flags=(_PLANNER_FLAGS[self.planner], "FFTW_DESTROY_INPUT"),
                 threads=self.threads,
             )
+            buffer[...] = saved
             self._save_wisdom()
             # execute() skips the 1/N scaling that __call__ would apply to inverse FFTs.
             return InPlaceFFT(buffer, fftw.execute)
-        buffer = np.zeros(shape, dtype=dtype)
+        if buffer is None:
+            buffer = np.zeros(shape, dtype=dtype)
         workers = self.threads
         transform = scipy.fft.fftn if forward else scipy.fft.ifftn
         # norm="backward" leaves the forward transform unscaled, "forward" the inverse.

@@ -218,33 +218,46 @@ class PyramidPropagator:
         self._group_band = self.band_of_point[first]
         self._group_mask_x = np.ascontiguousarray(self._mask_x[first])
         self._group_points = [np.flatnonzero(group_of_point == g) for g in range(len(first))]
+        # The last point of a group has its row factor applied before the row FFT
+        # (a constant per row commutes with it) and is transformed in place; the other
+        # point of a +-theta pair is a copy scaled by the ratio of the two row factors.
+        last = [members[-1] for members in self._group_points]
+        self._group_mask_y = np.ascontiguousarray(self._mask_y[last])
+        ratio = np.ones_like(self._group_mask_y)
+        for g, members in enumerate(self._group_points):
+            if len(members) == 2:
+                ratio[g] = self._mask_y[members[0]] * np.conj(self._mask_y[members[1]])
+        self._group_ratio = ratio
 
     def _separable_schedule(self, n_opd: int) -> list:
-        """Chunks of (row items, column items) for ``n_opd`` OPDs, cached."""
+        """Chunks of (row items, pair-copy items) for ``n_opd`` OPDs, cached."""
         cached = self._schedules.get(n_opd)
         if cached is not None:
             return cached
         item_bytes = self.fft_size**2 * np.dtype(self.backend.complex_dtype).itemsize
         max_items = max(2, self.chunk_bytes // item_bytes)
-        chunks, rows, cols = [], [], []
+        chunks, rows, pairs = [], [], []
 
         def close() -> None:
             if rows:
-                r = np.array(rows, dtype=np.int64)
-                c = np.array(cols, dtype=np.int64)
+                r = np.array(rows, dtype=np.int64).reshape(-1, 2)
+                q = np.array(pairs, dtype=np.int64).reshape(-1, 3)
                 chunks.append(
-                    (r[:, 0].copy(), r[:, 1].copy(), c[:, 0].copy(), c[:, 1].copy(), c[:, 2].copy())
+                    tuple(
+                        np.ascontiguousarray(a)
+                        for a in (r[:, 0], r[:, 1], q[:, 0], q[:, 1], q[:, 2])
+                    )
                 )
                 rows.clear()
-                cols.clear()
+                pairs.clear()
 
         for i in range(n_opd):
             for g, members in enumerate(self._group_points):
                 field = i * self.n_bands + int(self._group_band[g])
-                if rows and len(cols) + len(members) > max_items:
+                if rows and len(rows) + len(pairs) + len(members) > max_items:
                     close()
-                for p in members:
-                    cols.append((len(rows), p, field))
+                if len(members) == 2:
+                    pairs.append((len(rows), g, field))
                 rows.append((field, g))
         close()
         self._schedules[n_opd] = chunks
@@ -302,30 +315,42 @@ class PyramidPropagator:
         from soapy_pwfs.optics.kernels import (
             accumulate_binned_intensity,
             fill_column_masked,
-            fill_row_masked,
+            fill_masked_fields,
         )
 
         size = self.fft_size
         intensity = np.zeros(shape, dtype=backend.real_dtype)
-        for row_field, row_group, col_source, col_point, col_field in chunks:
-            row_plan = backend.plan((len(row_field), size, size), False, axes=(-1,))
-            col_plan = backend.plan((len(col_point), size, size), False, axes=(-2,))
-            fill_row_masked(
-                fields, row_field, row_group, self._group_mask_x, row_plan.buffer, len(row_field)
+        for row_field, row_group, pair_source, pair_group, pair_field in chunks:
+            n_rows, n_pairs = len(row_field), len(pair_group)
+            row_plan = backend.plan((n_rows, size, size), False, axes=(-1,))
+            in_place = backend.plan((n_rows, size, size), False, axes=(-2,), on=row_plan)
+            # F * M_x * M_y(last point): the row factor commutes with the row FFT.
+            fill_masked_fields(
+                fields,
+                row_field,
+                row_group,
+                self._group_mask_x,
+                self._group_mask_y,
+                row_plan.buffer,
+                n_rows,
             )
             row_plan.execute()
-            fill_column_masked(
-                row_plan.buffer,
-                col_source,
-                col_point,
-                self._mask_y,
-                col_plan.buffer,
-                len(col_point),
-            )
-            col_plan.execute()
-            accumulate_binned_intensity(
-                col_plan.buffer, col_field, len(col_field), intensity, bin_factor
-            )
+            if n_pairs:
+                pair_plan = backend.plan((n_pairs, size, size), False, axes=(-2,))
+                fill_column_masked(
+                    row_plan.buffer,
+                    pair_source,
+                    pair_group,
+                    self._group_ratio,
+                    pair_plan.buffer,
+                    n_pairs,
+                )
+                pair_plan.execute()
+                accumulate_binned_intensity(
+                    pair_plan.buffer, pair_field, n_pairs, intensity, bin_factor
+                )
+            in_place.execute()
+            accumulate_binned_intensity(row_plan.buffer, row_field, n_rows, intensity, bin_factor)
         return intensity
 
     # ------------------------------------------------------------------ sizes

@@ -125,15 +125,16 @@ class Simulation:
         interrupted = False
         side = ThreadPoolExecutor(max_workers=1)
         try:
+            turbulence = c.atmosphere.opd_nm()
             for k in range(n_frames):
-                if k:
-                    c.atmosphere.step()
-                residual = c.atmosphere.opd_nm() - c.dm.opd_nm(commands)
-                # The science image and the telemetry projection do not feed the loop:
-                # they run beside the WFS (their FFT and BLAS calls release the GIL).
+                residual = turbulence - c.dm.opd_nm(commands)
+                # The science image, the telemetry projection and the next frame of
+                # turbulence do not depend on this frame's measurement: they run beside
+                # the WFS (their FFT and BLAS calls release the GIL).
                 science = side.submit(c.science.record, residual)
                 if keep_modes:
                     truth = side.submit(c.dm.project, residual)
+                upcoming = side.submit(_next_turbulence, c.atmosphere) if k + 1 < n_frames else None
                 frames_out, slopes = c.sensor.measure(residual, rng)
                 estimate = cm @ slopes.astype(cm.dtype)
                 strehl = science.result()
@@ -141,6 +142,8 @@ class Simulation:
                     true_modes[k] = truth.result()
                     measured[k] = estimate
                 commands = integrator.step(estimate)
+                if upcoming is not None:
+                    turbulence = upcoming.result()
                 done = k + 1
                 if on_frame is not None:
                     on_frame(k, n_frames, strehl)
@@ -164,6 +167,11 @@ class Simulation:
             timings_s=dict(c.timings_s),
             interrupted=interrupted,
         )
+
+
+def _next_turbulence(atmosphere) -> np.ndarray:
+    atmosphere.step()
+    return atmosphere.opd_nm()
 
 
 def run_simulation(config: SimulationConfig, **kwargs) -> LoopResult:

@@ -148,6 +148,20 @@ class FFTBackend:
         self._plans[key] = made
         return made
 
+    def plan_on_array(
+        self, array: np.ndarray, forward: bool, axes: tuple[int, ...] = (-2, -1)
+    ) -> InPlaceFFT:
+        """An uncached in-place plan on a given (aligned, contiguous) array or view."""
+        return self._make_plan(array.shape, forward, tuple(axes), array)
+
+    def aligned_zeros(self, shape: tuple[int, ...]) -> np.ndarray:
+        """Zeroed complex array aligned for SIMD FFTs (a plain array without pyfftw)."""
+        if self.use_pyfftw:
+            out = pyfftw.empty_aligned(shape, dtype=self.complex_dtype)
+            out[...] = 0
+            return out
+        return np.zeros(shape, dtype=self.complex_dtype)
+
     def _make_plan(
         self,
         shape: tuple[int, ...],

@@ -63,29 +63,6 @@ def accumulate_intensity(
 
 
 @numba.njit(cache=True, fastmath=True, nogil=True)
-def fill_row_masked(
-    fields: np.ndarray,
-    item_field: np.ndarray,
-    item_group: np.ndarray,
-    mask_x: np.ndarray,
-    out: np.ndarray,
-    count: int,
-) -> None:  # pragma: no cover - compiled; tested through the propagation it serves
-    """out[i] = fields[item_field[i]] * mask_x[item_group[i]][None, :]."""
-    ny = out.shape[1]
-    nx = out.shape[2]
-    for i in range(count):
-        f = fields[item_field[i]]
-        ax = mask_x[item_group[i]]
-        o = out[i]
-        for y in range(ny):
-            fy = f[y]
-            oy = o[y]
-            for x in range(nx):
-                oy[x] = fy[x] * ax[x]
-
-
-@numba.njit(cache=True, fastmath=True, nogil=True)
 def fill_column_masked(
     rows: np.ndarray,
     item_source: np.ndarray,

@@ -198,6 +198,7 @@ class PyramidPropagator:
         self._schedules: dict[int, list] = {}
         self._worker_backends: list[FFTBackend] | None = None
         self._pool = None
+        self._forward_plans: dict[int, tuple] = {}
 
         # |IFFT(FFT(E) mask)|^2 summed over the grid is size^4 sum|E|^2 per point.
         energy = float(np.sum(self._pupil_amplitude**2))
@@ -263,6 +264,52 @@ class PyramidPropagator:
         self._schedules[n_opd] = chunks
         return chunks
 
+    def _write_field(self, out: np.ndarray, screen: np.ndarray, band: int) -> None:
+        start = self.geometry.input_start_px
+        write_pupil_field(
+            out, start, start, self._pupil_ramp, screen, float(self._phase_per_nm[band])
+        )
+
+    def _forward_separable(self, opd: np.ndarray) -> np.ndarray:
+        """Pupil fields and their forward FFTs, split over the worker threads.
+
+        The separable path runs every FFT single-threaded on its own worker threads:
+        FFTW's threads spin after a multi-threaded transform and would steal the cores
+        the workers need next (measured: 12.9 vs 7.6 ms per two-band frame).
+        """
+        n_fields = len(opd) * self.n_bands
+        cached = self._forward_plans.get(n_fields)
+        workers = self._workers()
+        if cached is None:
+            fields = workers[0].aligned_zeros((n_fields, self.fft_size, self.fft_size))
+            bounds = np.linspace(0, n_fields, min(len(workers), n_fields) + 1).astype(int)
+            parts = [
+                (lo, hi, w.plan_on_array(fields[lo:hi], forward=True))
+                for w, lo, hi in zip(workers, bounds[:-1], bounds[1:], strict=False)
+            ]
+            cached = self._forward_plans[n_fields] = (fields, parts)
+        fields, parts = cached
+
+        def run(lo: int, hi: int, plan) -> None:
+            fields[lo:hi] = 0
+            for f in range(lo, hi):
+                self._write_field(fields[f], opd[f // self.n_bands], f % self.n_bands)
+            plan.execute()
+
+        if len(parts) == 1:
+            run(*parts[0])
+        else:
+            for future in [self._pool_executor().submit(run, *part) for part in parts]:
+                future.result()
+        return fields
+
+    def _pool_executor(self):
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=len(self._workers()))
+        return self._pool
+
     def _workers(self) -> list[FFTBackend]:
         """One single-threaded FFT backend per worker thread (own plans and buffers)."""
         if self._worker_backends is None:
@@ -288,13 +335,10 @@ class PyramidPropagator:
         shape = (n_fields, side, side)
         if len(workers) == 1 or len(schedule) == 1:
             return self._run_chunks(workers[0], fields, schedule, shape, bin_factor)
-        if self._pool is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._pool = ThreadPoolExecutor(max_workers=len(workers))
+        pool = self._pool_executor()
         parts = [schedule[i :: len(workers)] for i in range(len(workers))]
         futures = [
-            self._pool.submit(self._run_chunks, w, fields, part, shape, bin_factor)
+            pool.submit(self._run_chunks, w, fields, part, shape, bin_factor)
             for w, part in zip(workers, parts, strict=True)
             if part
         ]
@@ -421,27 +465,16 @@ class PyramidPropagator:
         size = self.fft_size
         if self.method == "direct":
             return self._propagate_direct(opd)
-        # The separable path runs every FFT single-threaded on its own worker threads:
-        # FFTW's threads spin after a multi-threaded transform and would steal the cores
-        # the workers need next (measured: 12.9 vs 7.6 ms per two-band frame).
-        fwd_backend = self._workers()[0] if self.method == "separable" else self.backend
-        forward = fwd_backend.plan((n_fields, size, size), forward=True)
+        if self.method == "separable":
+            fields = self._forward_separable(opd)
+            return self._propagate_separable(fields, n_fields, bin_factor)
+        forward = self.backend.plan((n_fields, size, size), forward=True)
         fields = forward.buffer
         fields[...] = 0
-        start = self.geometry.input_start_px
         for i, screen in enumerate(opd):
             for band in range(self.n_bands):
-                write_pupil_field(
-                    fields[i * self.n_bands + band],
-                    start,
-                    start,
-                    self._pupil_ramp,
-                    screen,
-                    float(self._phase_per_nm[band]),
-                )
+                self._write_field(fields[i * self.n_bands + band], screen, band)
         forward.execute()
-        if self.method == "separable":
-            return self._propagate_separable(fields, n_fields, bin_factor)
 
         # Every (field, modulation point) pair is one inverse FFT.
         field_index = np.repeat(

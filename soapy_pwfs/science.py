@@ -53,7 +53,12 @@ class ScienceCamera:
         self._inside = self.pupil > 0
         self._size = self.pupil.shape[0] * self.padding
         backend = backend if backend is not None else FFTBackend("double", wisdom_file=None)
-        self._fft = backend.plan((self._size, self._size), forward=True)
+        # The pupil fills only the first n rows of the padded grid: transforming those
+        # rows, then every column, is the 2-D FFT with 40 % fewer 1-D transforms.
+        n = self.pupil.shape[0]
+        self._field = backend.aligned_zeros((self._size, self._size))
+        self._row_fft = backend.plan_on_array(self._field[:n], forward=True, axes=(-1,))
+        self._column_fft = backend.plan_on_array(self._field, forward=True, axes=(-2,))
         self.perfect_psf = self.psf(np.zeros(self.pupil.shape))
         self._peak = float(self.perfect_psf.max())
         self.reset()
@@ -69,10 +74,11 @@ class ScienceCamera:
     def psf(self, opd_nm: np.ndarray) -> np.ndarray:
         """Unnormalised PSF (intensity), centred."""
         n = self.pupil.shape[0]
-        field = self._fft.buffer
+        field = self._field
         field[...] = 0
         field[:n, :n] = self.pupil * np.exp(2j * np.pi * np.asarray(opd_nm) / self.wavelength_nm)
-        self._fft.execute()
+        self._row_fft.execute()
+        self._column_fft.execute()
         return np.fft.fftshift(field.real**2 + field.imag**2).astype(float)
 
     def residual_rms_nm(self, opd_nm: np.ndarray) -> float:

@@ -59,6 +59,22 @@ FIELD_MARGIN_LAMBDA_OVER_D = 3.0
 DEFAULT_CHUNK_BYTES = 2**20
 
 
+_POOLS: dict = {}
+
+
+def _shared_pool(n_workers: int):
+    """One thread pool per worker count for the whole process (threads idle cheaply;
+    a pool per sensor would leave threads behind in long sweeps)."""
+    pool = _POOLS.get(n_workers)
+    if pool is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = _POOLS[n_workers] = ThreadPoolExecutor(
+            max_workers=n_workers, thread_name_prefix="soapy_pwfs-fft"
+        )
+    return pool
+
+
 def default_modulation_points(radius_lambda_over_d: float) -> int:
     """Number of modulation points: spacing <= 1 lambda/D along the circle.
 
@@ -305,9 +321,7 @@ class PyramidPropagator:
 
     def _pool_executor(self):
         if self._pool is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._pool = ThreadPoolExecutor(max_workers=len(self._workers()))
+            self._pool = _shared_pool(len(self._workers()))
         return self._pool
 
     def _workers(self) -> list[FFTBackend]:

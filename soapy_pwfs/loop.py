@@ -128,14 +128,16 @@ class Simulation:
             turbulence = c.atmosphere.opd_nm()
             for k in range(n_frames):
                 residual = turbulence - c.dm.opd_nm(commands)
+                photons = c.sensor.photons(residual)
                 # The science image, the telemetry projection and the next frame of
-                # turbulence do not depend on this frame's measurement: they run beside
-                # the WFS (their FFT and BLAS calls release the GIL).
+                # turbulence do not depend on this frame's measurement: they run on a
+                # side thread while the detector, slopes and reconstructor run here. They
+                # start after the optics, which keep both cores busy on their own.
                 science = side.submit(c.science.record, residual)
                 if keep_modes:
                     truth = side.submit(c.dm.project, residual)
                 upcoming = side.submit(_next_turbulence, c.atmosphere) if k + 1 < n_frames else None
-                frames_out, slopes = c.sensor.measure(residual, rng)
+                frames_out, slopes = c.sensor.detect(photons, rng)
                 estimate = cm @ slopes.astype(cm.dtype)
                 strehl = science.result()
                 if keep_modes:

@@ -100,7 +100,16 @@ class PyramidSensor:
         slopes : numpy.ndarray
             (n_slopes,) slope vector.
         """
-        photons = self.pyramid.intensity(opd_nm) * self.photons_per_band[:, None, None]
+        return self.detect(self.photons(opd_nm), rng)
+
+    def photons(self, opd_nm: np.ndarray) -> np.ndarray:
+        """Mean photons per pixel arriving at the detector, (band, y, x) (the optics)."""
+        return self.pyramid.intensity(opd_nm) * self.photons_per_band[:, None, None]
+
+    def detect(
+        self, photons: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Detector frame and slopes from the photons of :meth:`photons`."""
         if self.photon_noise:
             frames = self.detector.detect(photons, rng)
         else:

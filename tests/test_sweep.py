@@ -47,3 +47,20 @@ def test_sweep_writes_each_point_and_resumes(tmp_path):
     assert "4 already done, 0 to run" in lines[0]
     assert {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.json")} == stamp
     assert len(rows) == 4
+
+
+def test_sweep_on_a_local_dask_cluster_matches_serial(tmp_path):
+    """The Dask scheduler (optional extra) gives the same rows as the serial one."""
+    import pytest
+
+    pytest.importorskip("dask.distributed")
+    cfg = tmp_path / "base.yaml"
+    cfg.write_text(yaml.safe_dump(small(loop={"frames": 10, "burn_in_frames": 2})))
+    serial = run_sweep(cfg, {"photometry.magnitude": [6.0]}, seeds=2, out_dir=tmp_path / "s")
+    dask_rows = run_sweep(
+        cfg, {"photometry.magnitude": [6.0]}, seeds=2, out_dir=tmp_path / "d", scheduler="dask"
+    )
+    key = lambda r: r["point_id"]  # noqa: E731
+    for a, b in zip(sorted(serial, key=key), sorted(dask_rows, key=key), strict=True):
+        assert a["point_id"] == b["point_id"]
+        assert a["long_exposure_strehl"] == b["long_exposure_strehl"]

@@ -74,7 +74,7 @@ def run_figures(out_dir: Path, components, result) -> list[Path]:
     last = result.last_frames
     if last.ndim == 3:
         n = last.shape[0]
-        fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.4), squeeze=False)
+        fig, axes = plt.subplots(1, n, figsize=(4.4 * n, 3.6), squeeze=False)
         labels = (
             [f"{w:g} nm" for w in cfg.wfs.wavelengths_nm]
             if n == len(cfg.wfs.wavelengths_nm)
@@ -84,6 +84,7 @@ def run_figures(out_dir: Path, components, result) -> list[Path]:
             im = ax.imshow(frame, origin="lower", cmap="viridis")
             ax.set_title(f"WFS frame {label}")
             fig.colorbar(im, ax=ax, fraction=0.046, label="counts")
+        fig.tight_layout()
         paths.append(out_dir / "wfs_frames.png")
         _save(fig, paths[-1])
 

@@ -161,7 +161,7 @@ def build_optics(config: SimulationConfig) -> tuple[np.ndarray, PolychromaticPyr
     try:
         geometry = make_geometry(wfs.detector_pupil_px, wfs.oversampling, wfs.pupil_separation_px)
         pupil = circular_pupil(geometry.n_phase, config.telescope.central_obstruction)
-        backend = FFTBackend(precision=num.precision, threads=num.threads)
+        backend = FFTBackend(precision=num.precision, threads=num.threads, planner=num.fft_planner)
         points = wfs.modulation_points
         if points is not None and len(points) == 1:
             points = points * len(wfs.wavelengths_nm)
@@ -339,7 +339,9 @@ def build(
         config.science.padding,
         config.loop.burn_in_frames,
         # single-threaded like the WFS workers, so no FFTW thread spins between them
-        backend=FFTBackend(config.numerics.precision, threads=1),
+        backend=FFTBackend(
+            config.numerics.precision, threads=1, planner=config.numerics.fft_planner
+        ),
     )
     return Components(
         config,

@@ -1,4 +1,4 @@
-"""Command line: ``soapy_pwfs run | info | bench | sweep | flux | plot | cache``.
+"""Command line: ``soapy_pwfs run | info | bench | sweep | flux | gains | plot | cache``.
 
 Only this module prints. Configuration and parameter errors end the program with one
 line on stderr naming the key, and exit status 2, without a traceback.
@@ -223,6 +223,19 @@ def cmd_flux(args) -> int:
     return 0
 
 
+def cmd_gains(args) -> int:
+    """Optical gains of KL modes from a run folder."""
+    from soapy_pwfs.analysis.optical_gains import run_optical_gains
+
+    try:
+        paths = run_optical_gains(Path(args.run), tuple(args.modes))
+    except (OSError, ValueError) as exc:
+        raise ConfigError(args.run, str(exc)) from None
+    for path in paths:
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_plot(args) -> int:
     """Compare run folders on one figure."""
     from soapy_pwfs.analysis.figures import compare_runs
@@ -319,6 +332,17 @@ def build_parser() -> argparse.ArgumentParser:
     with_config(p)
     p.add_argument("--out", default="runs/flux", help="output folder")
     p.set_defaults(func=cmd_flux)
+
+    p = sub.add_parser("gains", help="optical gains of KL modes from a run folder")
+    p.add_argument("run", help="run folder written by soapy_pwfs run")
+    p.add_argument(
+        "--modes",
+        type=int,
+        nargs="*",
+        default=[16, 305],
+        help="modes to show as true-vs-measured scatter (the paper: 16 305)",
+    )
+    p.set_defaults(func=cmd_gains)
 
     p = sub.add_parser("plot", help="compare run folders (residual and Strehl vs frame)")
     p.add_argument("runs", nargs="+", help="run folders written by soapy_pwfs run")

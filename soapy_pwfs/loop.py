@@ -42,6 +42,7 @@ class LoopResult:
     last_frames: np.ndarray
     timings_s: dict[str, float] = field(default_factory=dict)
     interrupted: bool = False
+    band_measured_modes_nm: np.ndarray | None = None
 
     def summary(self, burn_in: int) -> dict:
         """Scalars for summary.json."""
@@ -116,6 +117,12 @@ class Simulation:
         keep_modes = cfg.output.save_modal_telemetry
         true_modes = np.zeros((n_frames, c.dm.n_modes), np.float32) if keep_modes else None
         measured = np.zeros((n_frames, c.dm.n_modes), np.float32) if keep_modes else None
+        # Per-band reconstructions (each band's own pseudo-inverse on its own slopes)
+        # give per-wavelength optical gains; only when the scheme keeps the bands apart.
+        band_cms = _band_control_matrices(c) if keep_modes else []
+        band_measured = (
+            np.zeros((n_frames, len(band_cms), c.dm.n_modes), np.float32) if band_cms else None
+        )
         # float32 halves the matrix-vector product; slopes carry ~1e-4 photon noise.
         cm = c.control.matrix.astype(np.float32)
         commands = integrator.commands
@@ -143,6 +150,8 @@ class Simulation:
                 if keep_modes:
                     true_modes[k] = truth.result()
                     measured[k] = estimate
+                    for b, (rows, band_cm) in enumerate(band_cms):
+                        band_measured[k, b] = band_cm @ slopes[rows].astype(np.float32)
                 commands = integrator.step(estimate)
                 if upcoming is not None:
                     turbulence = upcoming.result()
@@ -157,6 +166,8 @@ class Simulation:
         elapsed = time.perf_counter() - start
         if keep_modes:
             true_modes, measured = true_modes[:done], measured[:done]
+        if band_measured is not None:
+            band_measured = band_measured[:done]
         return LoopResult(
             strehl=np.array(c.science.strehl_history),
             residual_rms_nm=np.array(c.science.rms_history),
@@ -164,11 +175,25 @@ class Simulation:
             long_exposure_psf=c.science.long_exposure_psf,
             true_modes_nm=true_modes,
             measured_modes_nm=measured,
+            band_measured_modes_nm=band_measured,
             seconds_per_frame=elapsed / max(done, 1),
             last_frames=np.asarray(frames_out),
             timings_s=dict(c.timings_s),
             interrupted=interrupted,
         )
+
+
+def _band_control_matrices(components: Components) -> list:
+    """(slope rows, float32 pseudo-inverse) of each band when the slopes keep bands apart."""
+    from soapy_pwfs.control.reconstructor import svd_control_matrix
+
+    slices = components.sensor.channel_slices
+    if len(slices) < 2:
+        return []
+    return [
+        (rows, svd_control_matrix(components.interaction[rows]).matrix.astype(np.float32))
+        for rows in slices
+    ]
 
 
 def _next_turbulence(atmosphere) -> np.ndarray:

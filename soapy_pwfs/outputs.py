@@ -114,6 +114,8 @@ def write_run(
     if result.true_modes_nm is not None:
         arrays["true_modes_nm"] = result.true_modes_nm
         arrays["measured_modes_nm"] = result.measured_modes_nm
+    if result.band_measured_modes_nm is not None:
+        arrays["band_measured_modes_nm"] = result.band_measured_modes_nm
     tmp = out_dir / f".telemetry.{os.getpid()}.tmp.npz"
     np.savez_compressed(tmp, **arrays)
     tmp.replace(out_dir / "telemetry.npz")

@@ -162,3 +162,10 @@ def test_mmse_scheme_builds_and_shrinks_noisy_modes():
     gain = np.diag(c.control.matrix @ c.interaction)
     # a minimum-variance reconstructor shrinks each mode's gain below 1 at low flux
     assert np.all(gain < 1.0) and np.all(gain > 0.0)
+
+
+def test_channel_slices_cover_each_band_of_the_slope_vector(two_band):
+    sensor = two_band.sensor
+    n_valid = int(sensor.valid.sum())
+    assert sensor.n_slopes == two_band.interaction.shape[0] == 2 * 2 * n_valid
+    assert sensor.channel_slices == [slice(0, 2 * n_valid), slice(2 * n_valid, 4 * n_valid)]

@@ -63,4 +63,6 @@ def test_sweep_on_a_local_dask_cluster_matches_serial(tmp_path):
     key = lambda r: r["point_id"]  # noqa: E731
     for a, b in zip(sorted(serial, key=key), sorted(dask_rows, key=key), strict=True):
         assert a["point_id"] == b["point_id"]
-        assert a["long_exposure_strehl"] == b["long_exposure_strehl"]
+        # Another process may plan its FFTs differently (FFTW_MEASURE times candidate
+        # algorithms): float32 rounding differs, nothing else.
+        assert abs(a["long_exposure_strehl"] - b["long_exposure_strehl"]) < 1e-6

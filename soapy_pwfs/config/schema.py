@@ -230,7 +230,15 @@ class NumericsConfig:
     precision: str = spec(
         "single", "FFT precision: single (complex64) or double.", "", choices=("single", "double")
     )
-    threads: int | None = spec(None, "FFT threads; null: all cores.", "", ge=1)
+    threads: int | None = spec(None, "FFT worker threads; null: all cores.", "", ge=1)
+    fft_planner: str = spec(
+        "measure",
+        "FFTW planning: measure (fastest; plans timed per process, so another "
+        "process may round differently at 1e-7) or estimate (same plans everywhere: "
+        "bit-identical results across processes).",
+        "",
+        choices=("measure", "estimate"),
+    )
     chunk_mib: float = spec(
         1.0,
         "FFT buffer per batched inverse transform (1 MiB: 4 transforms at 176^2 "

@@ -124,8 +124,8 @@ class SlopeComputer:
 
     @property
     def n_slopes(self) -> int:
-        """Length of a slope vector."""
-        return len(self.reference)
+        """Length of one channel's slope vector (2 x valid pixels)."""
+        return 2 * len(self._index)
 
     def raw(self, frames: np.ndarray) -> np.ndarray:
         """Slopes without the reference subtracted, (..., 2 * n_valid)."""

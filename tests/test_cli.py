@@ -72,3 +72,44 @@ def test_flux_command_writes_the_magnitude_table(tmp_path):
     assert np.allclose(photons[i5] / photons[i0], 0.01, rtol=1e-9)  # 5 mag = factor 100
     assert np.allclose(photons[:, 0], photons[:, 1])  # the paper's equal-flux model
     assert (tmp_path / "magnitude_flux.png").exists()
+
+
+def test_terminated_run_keeps_its_finished_frames(tmp_path):
+    """SIGTERM (a batch system, a killed sweep worker) ends the loop like Ctrl-C: the
+    frames done so far are written, flagged as interrupted."""
+    import signal
+    import threading
+    import time
+
+    cfg = tmp_path / "long.yaml"
+    cfg.write_text(yaml.safe_dump(small(loop={"frames": 100000, "burn_in_frames": 5})))
+    out_dir = tmp_path / "run"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "soapy_pwfs",
+            "run",
+            str(cfg),
+            "--out",
+            str(out_dir),
+            "--no-figures",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
+    reader.start()
+    deadline = time.time() + 120
+    while time.time() < deadline and not any("set-up" in line for line in lines):
+        time.sleep(0.2)  # wait for the loop to start: "set-up ..." is printed just before
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=120)
+    reader.join(timeout=10)
+    assert proc.returncode == 0, "".join(lines)
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["interrupted"] is True
+    assert 0 < summary["frames"] < 100000

@@ -199,8 +199,3 @@ def _band_control_matrices(components: Components) -> list:
 def _next_turbulence(atmosphere) -> np.ndarray:
     atmosphere.step()
     return atmosphere.opd_nm()
-
-
-def run_simulation(config: SimulationConfig, **kwargs) -> LoopResult:
-    """Build and run in one call."""
-    return Simulation(config).run(**kwargs)

@@ -228,3 +228,16 @@ def test_inconsistent_sampling_is_refused():
     with pytest.raises(ParameterError) as err:
         make_geometry(40, 0, 4)
     assert err.value.parameter == "oversampling"
+
+
+def test_modulated_psf_is_a_ring_of_the_modulation_radius(pyr500):
+    """The figure helper: the time-averaged PSF at the tip is a ring of radius r."""
+    n = pyr500.geometry.n_phase
+    psf = pyr500.focal_intensity(np.zeros((n, n)))
+    assert psf.sum() == pytest.approx(1.0, rel=1e-9)
+    size = psf.shape[0]
+    y, x = np.indices(psf.shape) - size / 2 + 0.5  # apex between four samples
+    radius = np.hypot(y, x) / pyr500.geometry.focal_px_per_lambda_over_d
+    ring = psf[np.abs(radius - pyr500.modulation_lambda_over_d) < 1.0].sum()
+    centre = psf[radius < 1.0].sum()
+    assert ring > 0.5 and centre < 0.02

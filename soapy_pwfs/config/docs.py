@@ -9,13 +9,6 @@ import typing
 from soapy_pwfs.config.schema import SimulationConfig
 
 
-def _type_name(hint: typing.Any) -> str:
-    text = str(hint).replace("typing.", "")
-    for name in ("float", "int", "str", "bool"):
-        text = text.replace(f"<class '{name}'>", name)
-    return text.replace("NoneType", "null")
-
-
 def _default(f: dataclasses.Field) -> str:
     if f.default is not dataclasses.MISSING:
         value = f.default

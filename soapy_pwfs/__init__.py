@@ -5,12 +5,18 @@ The public face (nothing else is promised): :class:`Pyramid`,
 :func:`load_config`.
 """
 
-__version__ = "0.1.0"
-
+from soapy_pwfs._version import __version__
 from soapy_pwfs.config import load_config
 from soapy_pwfs.detectors.mkid import MKIDDetector
 from soapy_pwfs.loop import Simulation
 from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
 from soapy_pwfs.optics.pyramid import Pyramid
 
-__all__ = ["MKIDDetector", "PolychromaticPyramid", "Pyramid", "Simulation", "load_config"]
+__all__ = [
+    "MKIDDetector",
+    "PolychromaticPyramid",
+    "Pyramid",
+    "Simulation",
+    "__version__",
+    "load_config",
+]

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from soapy_pwfs import __version__
+from soapy_pwfs._version import __version__
 from soapy_pwfs.atmosphere import Atmosphere, Layer
 from soapy_pwfs.cache import DiskCache, hash_inputs
 from soapy_pwfs.config.dispersion import band_groups, band_pupil_offsets

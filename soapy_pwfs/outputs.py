@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from soapy_pwfs import __version__
+from soapy_pwfs._version import __version__
 from soapy_pwfs.build import Components
 from soapy_pwfs.cache import atomic_write_text
 from soapy_pwfs.config.loader import dump_config

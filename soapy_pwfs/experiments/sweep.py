@@ -31,7 +31,7 @@ from typing import Any
 
 import yaml
 
-from soapy_pwfs import __version__
+from soapy_pwfs._version import __version__
 from soapy_pwfs.cache import atomic_write_text, hash_inputs, remove_stale_temporaries
 from soapy_pwfs.config.loader import (
     apply_override,

@@ -20,7 +20,7 @@ wfs:
   pupil_separation_px: 4
   oversampling: 5
   modulation_arcsec: 0.03   # 1.9 lambda/D at 600 nm (XAO-like small modulation)
-detector: {type: ccd, reference_wavelength_nm: 600.0}
+detector: {type: ccd}   # the study's MKID variants quote R at the centre (600 nm)
 photometry: {magnitude: 8.0, model: stellar}
 dm: {n_modes: 120}
 control: {scheme: summed, gain: 0.5}

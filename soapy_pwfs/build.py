@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -21,18 +21,17 @@ from soapy_pwfs.atmosphere import Atmosphere, Layer
 from soapy_pwfs.cache import DiskCache, hash_inputs
 from soapy_pwfs.config.dispersion import band_groups, band_pupil_offsets
 from soapy_pwfs.config.schema import SimulationConfig
-from soapy_pwfs.config.validate import band_widths_nm, config_key
-from soapy_pwfs.control.reconstructor import ControlMatrix, mmse_control_matrix, svd_control_matrix
-from soapy_pwfs.control.schemes import make_scheme
-from soapy_pwfs.detectors.ccd import CCDDetector
-from soapy_pwfs.detectors.mkid import MKIDDetector
+from soapy_pwfs.config.validate import config_key
+from soapy_pwfs.control.reconstructor import ControlMatrix
+from soapy_pwfs.control.schemes import control_scheme
 from soapy_pwfs.dm import ModalDM, make_kl_modes
 from soapy_pwfs.errors import ConfigError, ParameterError
+from soapy_pwfs.families import Detector, detector_member
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.geometry import circular_pupil, make_geometry
 from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
 from soapy_pwfs.optics.pyramid import default_modulation_points, modulation_radius_lambda_over_d
-from soapy_pwfs.photometry import photons_per_frame
+from soapy_pwfs.photometry import photons_for
 from soapy_pwfs.science import ScienceCamera
 from soapy_pwfs.sensor import ProgressCallback, PyramidSensor
 
@@ -43,30 +42,6 @@ def _hash(payload: Any) -> str:
     return hash_inputs(payload)
 
 
-def photons_for(config: SimulationConfig) -> np.ndarray:
-    """Mean photons per frame per band entering the WFS."""
-    phot = config.photometry
-    waves = config.wfs.wavelengths_nm
-    if phot.photons_per_frame is not None:
-        values = phot.photons_per_frame
-        return np.array(values * len(waves) if len(values) == 1 else values, dtype=float)
-    try:
-        return photons_per_frame(
-            phot.magnitude,
-            waves,
-            band_widths_nm(config),
-            model=phot.model,
-            diameter_m=config.telescope.diameter_m,
-            central_obstruction=config.telescope.central_obstruction,
-            frame_time_s=1.0 / config.loop.frame_rate_hz,
-            throughput=phot.throughput,
-            temperature_k=phot.temperature_k,
-            reference_band=phot.reference_band,
-        )
-    except ParameterError as exc:
-        raise ConfigError(f"photometry.{exc.parameter}", exc.reason) from None
-
-
 @dataclass
 class Components:
     """Everything a simulation is made of."""
@@ -74,7 +49,7 @@ class Components:
     config: SimulationConfig
     pupil: np.ndarray
     pyramid: PolychromaticPyramid
-    detector: Any
+    detector: Detector
     sensor: PyramidSensor
     dm: ModalDM
     atmosphere: Atmosphere
@@ -85,34 +60,17 @@ class Components:
     timings_s: dict[str, float]
 
 
-def build_detector(config: SimulationConfig, shape: tuple[int, int]):
-    """MKID or CCD detector from the configuration."""
-    det = config.detector
-    frame_time = 1.0 / config.loop.frame_rate_hz
-    qe = det.quantum_efficiency
-    qe_value = qe[0] if len(qe) == 1 else list(qe)
+def build_detector(config: SimulationConfig, shape: tuple[int, int]) -> Detector:
+    """The detector that ``detector.type`` names, for a ``(ny, nx)`` frame."""
+    member = detector_member(config)
     try:
-        if det.type == "ccd":
-            return CCDDetector(
-                shape, frame_time, read_noise_e=det.read_noise_e, quantum_efficiency=qe_value
-            )
-        return MKIDDetector(
-            shape,
-            config.wfs.wavelengths_nm,
-            frame_time,
-            resolving_power=det.resolving_power,
-            reference_wavelength_nm=det.reference_wavelength_nm,
-            resolution_scaling=det.resolution_scaling,
-            dead_time_us=det.dead_time_us,
-            pixel_yield=det.pixel_yield,
-            quantum_efficiency=qe_value,
-            hot_pixel_fraction=det.hot_pixel_fraction,
-            hot_pixel_rate_hz=det.hot_pixel_rate_hz,
-            dark_count_rate_hz=det.dark_count_rate_hz,
-            rng=np.random.default_rng(det.map_seed),
-        )
+        return member.build(shape)
     except ValueError as exc:
-        raise ConfigError("detector", str(exc)) from None
+        # from_config checks what the detector refuses; this only catches a member
+        # that checks less, still naming the key its message starts with
+        name = str(exc).split(" ", 1)[0]
+        key = name if name in {f.name for f in fields(config.detector)} else "type"
+        raise ConfigError(f"detector.{key}", str(exc)) from None
 
 
 def build_optics(config: SimulationConfig) -> tuple[np.ndarray, PolychromaticPyramid]:
@@ -178,12 +136,11 @@ def calibration_key(config: SimulationConfig, photons: np.ndarray) -> str:
 
 def calibration_inputs(config: SimulationConfig, photons: np.ndarray) -> dict:
     """What an interaction matrix depends on (hashed into its cache key)."""
-    det = config.detector
-    linear = det.dead_time_us == 0 and det.dark_count_rate_hz == 0 and det.hot_pixel_fraction == 0
+    detector = detector_member(config)
     # With a linear detector the slopes do not depend on the absolute flux, only on
-    # the flux ratio between bands (which the summed scheme weighs).
+    # the flux ratio between bands (which the summed reduction weighs).
     total = photons.sum()
-    flux = (photons / total if total > 0 else np.ones_like(photons)) if linear else photons
+    flux = (photons / total if total > 0 else np.ones_like(photons)) if detector.linear else photons
     disp = config.dispersion
     # Only a configuration that uses the section records it, so older cache entries stay valid.
     chromatic = {"dispersion": asdict(disp)} if disp.enabled or disp.measured_bands else {}
@@ -194,17 +151,11 @@ def calibration_inputs(config: SimulationConfig, photons: np.ndarray) -> dict:
                 "version": __version__,
                 "telescope": asdict(config.telescope),
                 "wfs": _wfs_key(config),
-                "detector": asdict(det) | {"photon_noise": None},
+                "detector": detector.cache_key(),
                 "flux": np.round(flux, 10).tolist(),
                 "dm": asdict(config.dm),
-                # weighted and mmse reuse the combined matrix: same frames, other weights
-                "reduction": (
-                    ["single", config.control.band]
-                    if config.control.scheme == "single"
-                    else ["summed"]
-                    if config.control.scheme == "summed"
-                    else ["all"]
-                ),
+                # the reconstructor is left out: every one inverts the same matrix
+                "reduction": control_scheme(config).reduction.cache_key(),
                 "pushpull_nm": config.control.pushpull_nm,
                 "precision": config.numerics.precision,
             },
@@ -218,18 +169,17 @@ def build_control_matrix(
     sensor: PyramidSensor,
     dm: ModalDM,
     interaction: np.ndarray,
-    kl_variance_nm2: np.ndarray | None,
 ) -> ControlMatrix:
-    """Control matrix of the configured scheme."""
-    ctl = config.control
-    scheme = sensor.scheme
+    """Control matrix of the configured reconstructor.
+
+    The reconstructor asks for the slope noise and the KL prior only if it uses them.
+    """
     try:
-        if scheme.name == "mmse":
-            if kl_variance_nm2 is None:
-                raise ConfigError("control.scheme", "mmse needs the KL variances")
-            return mmse_control_matrix(interaction, sensor.slope_noise_variance(), kl_variance_nm2)
-        weights = 1.0 / np.sqrt(sensor.slope_noise_variance()) if scheme.noise_weighted else None
-        return svd_control_matrix(interaction, ctl.svd_truncate_count, ctl.svd_rcond, weights)
+        return sensor.scheme.reconstructor.control_matrix(
+            interaction,
+            sensor.slope_noise_variance,
+            lambda: kl_prior_variance_nm2(config, dm),
+        )
     except ParameterError as exc:
         raise ConfigError(f"control.{exc.parameter}", exc.reason) from None
 
@@ -273,16 +223,11 @@ def build(
     pupil, pyramid = build_optics(config)
     photons = photons_for(config)
     detector = build_detector(config, (pyramid.geometry.detector_size_px,) * 2)
-    n_bands = len(config.wfs.wavelengths_nm)
-    try:
-        scheme = make_scheme(config.control.scheme, config.control.band, n_bands)
-    except ParameterError as exc:
-        raise ConfigError(f"control.{exc.parameter}", exc.reason) from None
     sensor = PyramidSensor(
         pyramid,
         detector,
         photons,
-        scheme,
+        control_scheme(config),
         config.wfs.normalisation,
         config.wfs.valid_threshold,
         config.detector.photon_noise,
@@ -330,8 +275,7 @@ def build(
     timings["interaction_matrix_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    prior = kl_prior_variance_nm2(config, dm) if scheme.name == "mmse" else None
-    control = build_control_matrix(config, sensor, dm, interaction, prior)
+    control = build_control_matrix(config, sensor, dm, interaction)
     timings["control_matrix_s"] = time.perf_counter() - t0
 
     atm_cfg = config.atmosphere

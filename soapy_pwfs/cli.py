@@ -128,6 +128,7 @@ def _load(args) -> object:
 
 def cmd_info(args) -> int:
     """Print derived quantities."""
+    from soapy_pwfs.control.schemes import control_scheme
     from soapy_pwfs.info import derived_quantities
 
     config = _load(args)
@@ -153,12 +154,12 @@ def cmd_info(args) -> int:
     )
     for b in info["bands"]:
         r = (
-            "inf"
-            if b["resolving_power"] is None or b["resolving_power"] == float("inf")
-            else (f"{b['resolving_power']:.1f}")
+            "-"  # a detector without energy resolution
+            if b["resolving_power"] is None
+            else "inf"
+            if b["resolving_power"] == float("inf")
+            else f"{b['resolving_power']:.1f}"
         )
-        if config.detector.type == "ccd":
-            r = "-"
         print(
             f"{b['wavelength_nm']:8.0f} {b['r0_m']:7.3f} {b['lambda_over_d_arcsec'] * 1e3:8.2f} "
             f"{b['modulation_lambda_over_d']:8.2f} {b['modulation_points']:6d} "
@@ -173,7 +174,7 @@ def cmd_info(args) -> int:
         f"{budget['servo_rad2']:.3f} rad^2 -> Strehl ceiling {budget['strehl_expected']:.3f}"
     )
     print(
-        f"scheme: {config.control.scheme}, detector: {config.detector.type}, "
+        f"scheme: {control_scheme(config).name}, detector: {config.detector.type}, "
         f"gain {config.control.gain:g}, delay {config.control.delay_frames} frame(s)"
     )
     return 0

@@ -20,8 +20,8 @@ def derived_quantities(config: SimulationConfig) -> dict:
         (one dict per band: wavelength, r0, lambda/D, modulation radius, points,
         photons per frame, R) and ``science`` (r0 and lambda/D at the science band).
     """
-    from soapy_pwfs.build import photons_for
-    from soapy_pwfs.detectors.mkid import resolving_power_at
+    from soapy_pwfs.families import detector_member
+    from soapy_pwfs.photometry import photons_for
 
     wfs = config.wfs
     geometry = make_geometry(
@@ -33,6 +33,7 @@ def derived_quantities(config: SimulationConfig) -> dict:
     d = config.telescope.diameter_m
     photons = photons_for(config)
     points = wfs.modulation_points
+    resolving_powers = detector_member(config).resolving_power_per_band(wfs.wavelengths_nm)
     bands = []
     for i, w in enumerate(wfs.wavelengths_nm):
         radius = modulation_radius_lambda_over_d(wfs.modulation_arcsec, w, d)
@@ -41,17 +42,6 @@ def derived_quantities(config: SimulationConfig) -> dict:
             if points is None
             else points[0 if len(points) == 1 else i]
         )
-        if config.detector.type == "mkid":
-            r = float(
-                resolving_power_at(
-                    w,
-                    config.detector.resolving_power,
-                    config.detector.reference_wavelength_nm,
-                    config.detector.resolution_scaling,
-                )
-            )
-        else:
-            r = None
         bands.append(
             {
                 "wavelength_nm": w,
@@ -60,7 +50,7 @@ def derived_quantities(config: SimulationConfig) -> dict:
                 "modulation_lambda_over_d": radius,
                 "modulation_points": int(n_points),
                 "photons_per_frame": float(photons[i]),
-                "resolving_power": r,
+                "resolving_power": None if resolving_powers is None else resolving_powers[i],
             }
         )
     sci = config.science.wavelength_nm

@@ -83,7 +83,9 @@ def flux_warnings(config: SimulationConfig) -> list[str]:
     if total >= LOW_SIGNAL_PHOTONS:
         return []
     det = config.detector
-    background = det.dark_count_rate_hz > 0 or det.hot_pixel_fraction > 0
+    background = (
+        getattr(det, "dark_count_rate_hz", 0) > 0 or getattr(det, "hot_pixel_fraction", 0) > 0
+    )
     source = (
         "photometry.photons_per_frame"
         if config.photometry.photons_per_frame is not None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.control.schemes import control_pair
 from soapy_pwfs.errors import ConfigError, ParameterError
 
 
@@ -96,7 +97,7 @@ def validate_dispersion(config: SimulationConfig) -> None:
                 f"must divide the number of bands ({n}) into equal groups: one of {divisors} "
                 f"(got {count})",
             )
-        if config.control.scheme == "single" and config.control.band >= count:
+        if control_pair(config.control)[0] == "single" and config.control.band >= count:
             raise ConfigError(
                 "control.band", f"must be < dispersion.measured_bands ({count}) for single"
             )

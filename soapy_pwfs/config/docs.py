@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 import typing
 
 from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.families.registry import REGISTRIES
 
 
 def _default(f: dataclasses.Field) -> str:
@@ -36,14 +38,22 @@ def _bounds(meta: typing.Mapping) -> str:
             parts.append(f"{word} {meta[key]}")
     if "choices" in meta:
         parts.append(" / ".join(meta["choices"]))
+    if "registry" in meta:
+        # only the package's own members: a plug-in registered in this process is not
+        # part of the reference
+        parts.append(" / ".join(REGISTRIES[meta["registry"]].names(builtin_only=True)))
     return ", ".join(parts)
 
 
-def _section_rows(cls: type, prefix: str, out: list[str]) -> None:
+def _section_rows(cls: type, prefix: str, out: list[str], skip: tuple[str, ...] = ()) -> None:
     hints = typing.get_type_hints(cls)
-    rows, nested = [], []
+    rows, nested, families = [], [], []
     for f in dataclasses.fields(cls):
+        if f.name in skip:
+            continue
         hint = hints[f.name]
+        if "family" in f.metadata:
+            families.append((hint, f.metadata["family"], f"{prefix}{f.name}."))
         if dataclasses.is_dataclass(hint):
             nested.append((hint, f"{prefix}{f.name}."))
             continue
@@ -59,7 +69,7 @@ def _section_rows(cls: type, prefix: str, out: list[str]) -> None:
         out += [
             f"## `{prefix.rstrip('.') or 'top level'}`",
             "",
-            (cls.__doc__ or "").strip(),
+            inspect.cleandoc(cls.__doc__ or ""),
             "",
             "| key | unit | default | allowed | meaning |",
             "|---|---|---|---|---|",
@@ -68,6 +78,23 @@ def _section_rows(cls: type, prefix: str, out: list[str]) -> None:
         ]
     for sub, sub_prefix in nested:
         _section_rows(sub, sub_prefix, out)
+        for base, family, family_prefix in families:
+            if family_prefix == sub_prefix:
+                _member_rows(base, REGISTRIES[family], family_prefix, out)
+
+
+def _member_rows(base: type, registry, prefix: str, out: list[str]) -> None:
+    """One table per member: the keys its ``type`` adds to the shared ones."""
+    shared = tuple(f.name for f in dataclasses.fields(base))
+    for name in registry.names(builtin_only=True):
+        config_cls = registry.get(name).Config
+        own = [f for f in dataclasses.fields(config_cls) if f.name not in shared]
+        if not own:
+            continue
+        section: list[str] = []
+        _section_rows(config_cls, prefix, section, skip=shared)
+        heading = f"## `{prefix.rstrip('.')}` with `type: {name}`"
+        out += [heading, *section[1:]]
 
 
 def configuration_markdown() -> str:

@@ -16,6 +16,7 @@ import yaml
 
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError
+from soapy_pwfs.families.registry import REGISTRIES
 
 
 def _type_hints(cls: type) -> dict[str, Any]:
@@ -28,9 +29,45 @@ def _all_keys(cls: type, prefix: str = "") -> list[str]:
     for f in dataclasses.fields(cls):
         key = f"{prefix}{f.name}"
         keys.append(key)
-        if dataclasses.is_dataclass(hints[f.name]):
+        if "family" in f.metadata:
+            for _, member in REGISTRIES[f.metadata["family"]]:
+                keys += [k for k in _all_keys(member.Config, key + ".") if k not in keys]
+        elif dataclasses.is_dataclass(hints[f.name]):
             keys += _all_keys(hints[f.name], key + ".")
     return keys
+
+
+def _family_config(key: str, value: Mapping[str, Any], meta: Mapping[str, Any], base: type) -> type:
+    """The settings dataclass of the member that ``value["type"]`` names."""
+    registry = REGISTRIES[meta["family"]]
+    default = dataclasses.fields(base)[0].default  # ``type`` comes first
+    name = value.get("type", default)
+    return registry.get(name, f"{key}.type").Config
+
+
+def _foreign_key(cls: type, name: str, value: Any, prefix: str) -> bool:
+    """For a family member's settings: True to skip a sibling member's key at its default.
+
+    Raises ConfigError for a sibling's key holding another value, naming both types.
+    """
+    registry = getattr(cls, "member_registry", None)
+    if registry is None:
+        return False
+    for other, member in registry:
+        if other == cls.member_name:
+            continue
+        fields = {f.name: f for f in dataclasses.fields(member.Config)}
+        if name in fields:
+            f = fields[name]
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            if value == default or (isinstance(default, tuple) and [value] == list(default)):
+                return True
+            raise ConfigError(
+                f"{prefix}{name}",
+                f"is a key of {prefix}type: {other}, which {prefix}type: {cls.member_name} "
+                f"does not use: remove it or set {prefix}type: {other}",
+            )
+    return False
 
 
 def _suggest(name: str, cls: type, prefix: str) -> str:
@@ -61,6 +98,8 @@ def _check_bounds(key: str, value: Any, meta: Mapping[str, Any]) -> None:
         close = difflib.get_close_matches(str(value), meta["choices"], n=1)
         hint = f"; did you mean '{close[0]}'?" if close else ""
         raise ConfigError(key, f"must be one of {list(meta['choices'])} (got {value!r}){hint}")
+    if "registry" in meta:
+        REGISTRIES[meta["registry"]].get(value, key)
     if isinstance(value, float) and math.isnan(value):
         raise ConfigError(key, "must be a number (got NaN)")
     for op, test, word in (
@@ -84,6 +123,8 @@ def _coerce(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
     if dataclasses.is_dataclass(hint):
         if not isinstance(value, Mapping):
             raise ConfigError(key, f"must be a mapping of keys (got {_describe(value)})")
+        if "family" in meta:
+            hint = _family_config(key, value, meta, hint)
         return _build(hint, value, key + ".")
     if origin is tuple:
         item = args[0]
@@ -121,11 +162,17 @@ def _coerce(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
 def _build(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
     hints = _type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    for name in data:
+    skipped = set()
+    for name, value in data.items():
         if name not in fields:
+            if _foreign_key(cls, str(name), value, prefix):
+                skipped.add(name)
+                continue
             raise ConfigError(f"{prefix}{name}", f"unknown key; {_suggest(str(name), cls, prefix)}")
     kwargs = {}
     for name, value in data.items():
+        if name in skipped:
+            continue
         f = fields[name]
         kwargs[name] = _coerce(f"{prefix}{name}", value, hints[name], f.metadata)
     return cls(**kwargs)
@@ -145,9 +192,56 @@ def config_from_dict(data: Mapping[str, Any] | None) -> SimulationConfig:
         data = {}
     if not isinstance(data, Mapping):
         raise ConfigError("", "the configuration must be a mapping of sections")
-    config = _build(SimulationConfig, apply_profile(data))
+    config = _build(SimulationConfig, _scheme_from_parts(apply_profile(data)))
+    config = broadcast_per_band(config)
     validate(config)
     return config
+
+
+def _scheme_from_parts(data: Mapping[str, Any]) -> Mapping[str, Any]:
+    """``control.scheme`` left out beside a band reduction or reconstructor: no scheme.
+
+    Otherwise its default (``combined``) would contradict, say, ``reconstructor: mmse``.
+    """
+    control = data.get("control")
+    if not isinstance(control, Mapping) or "scheme" in control:
+        return data
+    if control.get("band_reduction") is None and control.get("reconstructor") is None:
+        return data
+    return {**data, "control": {**control, "scheme": None}}
+
+
+def broadcast_per_band(config: SimulationConfig) -> SimulationConfig:
+    """Repeat every one-value ``per_band`` list to one value per band.
+
+    The one place "one value or one per band" is resolved: code downstream sees one
+    value per ``wfs.wavelengths_nm``.
+
+    Raises
+    ------
+    ConfigError
+        Naming a list with neither one value nor one per band.
+    """
+    n_bands = len(config.wfs.wavelengths_nm)
+
+    def fill(section: Any, prefix: str) -> Any:
+        changes = {}
+        for f in dataclasses.fields(section):
+            value = getattr(section, f.name)
+            if f.metadata.get("section"):
+                sub = fill(value, f"{prefix}{f.name}.")
+                if sub is not value:
+                    changes[f.name] = sub
+            elif f.metadata.get("per_band") and value is not None and len(value) != n_bands:
+                if len(value) != 1:
+                    raise ConfigError(
+                        f"{prefix}{f.name}",
+                        f"needs 1 value or one per band ({n_bands} bands), got {len(value)}",
+                    )
+                changes[f.name] = value * n_bands
+        return dataclasses.replace(section, **changes) if changes else section
+
+    return fill(config, "")
 
 
 def apply_profile(data: Mapping[str, Any]) -> Mapping[str, Any]:

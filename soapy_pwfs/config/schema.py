@@ -1,13 +1,16 @@
 """The configuration schema: frozen dataclasses whose keys carry their unit.
 
 Every field has metadata: ``doc`` (meaning), ``unit`` and optional bounds (``ge``,
-``gt``, ``le``, ``lt``) or ``choices``. ``docs/configuration.md`` is generated from
+``gt``, ``le``, ``lt``) or ``choices``; ``registry`` names the component family whose
+registered members are the allowed values, ``per_band=True`` marks a list that may hold
+one value for all bands (the loader repeats it, so code downstream sees one per band),
+and a section with ``family`` metadata takes its dataclass from the member its
+``type`` names. ``docs/configuration.md`` is generated from
 these (``python -m soapy_pwfs.config.docs``) and a test keeps it in sync.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,15 +76,22 @@ class WFSConfig:
     )
     bandwidths_nm: tuple[float, ...] | None = spec(
         None,
-        "Width of each band (photometry; bands must not overlap). null: 10% of centre.",
+        "Width of each band (photometry; bands must not overlap), one for all bands or one "
+        "per band. null: 10% of centre.",
         "nm",
         gt=0,
+        per_band=True,
     )
     modulation_arcsec: float = spec(
         0.08, "Radius of the circular modulation on sky, shared by all bands.", "arcsec", ge=0
     )
     modulation_points: tuple[int, ...] | None = spec(
-        None, "Modulation points per band; null: spacing <= 1 lambda/D on the circle.", "", ge=1
+        None,
+        "Modulation points, one for all bands or one per band; null: spacing <= "
+        "modulation_spacing_lambda_over_d on the circle.",
+        "",
+        ge=1,
+        per_band=True,
     )
     modulation_spacing_lambda_over_d: float = spec(
         1.0,
@@ -133,42 +143,32 @@ class WFSConfig:
 
 @dataclass(frozen=True)
 class DetectorConfig:
-    """WFS detector."""
+    """WFS detector: the keys every type shares; each type adds its own.
+
+    The section is one flat mapping; ``type`` picks the member of the detector family
+    (``soapy_pwfs.families``) whose settings dataclass, a subclass of this one, reads
+    the other keys. A key that belongs to another type is refused unless it holds that
+    type's default (which is what a resolved configuration of an older version wrote).
+    """
 
     type: str = spec(
         "mkid",
-        "mkid (energy-resolving photon counter) or ccd (one summed band).",
+        "Detector type: mkid (energy-resolving photon counter) or ccd (one summed band).",
         "",
-        choices=("mkid", "ccd"),
+        registry="detector",
     )
     photon_noise: bool = spec(True, "Draw Poisson photon noise (false: noiseless frames).")
     quantum_efficiency: tuple[float, ...] = spec(
-        (1.0,), "QE, one value for all bands or one per band.", "", gt=0, le=1
+        (1.0,), "QE, one value for all bands or one per band.", "", gt=0, le=1, per_band=True
     )
-    read_noise_e: float = spec(0.0, "CCD read noise per pixel (MKIDs have none).", "e-", ge=0)
-    resolving_power: float = spec(
-        math.inf,
-        "MKID energy resolution R = E/dE at the reference wavelength (.inf: perfect).",
-        "",
-        gt=0,
-    )
-    reference_wavelength_nm: float = spec(
-        1000.0, "Wavelength at which resolving_power holds.", "nm", gt=0
-    )
-    resolution_scaling: str = spec(
-        "constant_energy_width",
-        "How R varies with wavelength.",
-        "",
-        choices=("constant_energy_width", "constant_R", "fano"),
-    )
-    dead_time_us: float = spec(
-        0.0, "MKID non-paralyzable dead time (measured: ~10 us).", "us", ge=0
-    )
-    pixel_yield: float = spec(1.0, "Fraction of working MKID pixels (typical 0.9).", "", gt=0, le=1)
-    hot_pixel_fraction: float = spec(0.0, "Fraction of alive pixels that are hot.", "", ge=0, lt=1)
-    hot_pixel_rate_hz: float = spec(1e4, "False count rate of a hot pixel.", "Hz", ge=0)
-    dark_count_rate_hz: float = spec(0.0, "Dark count rate per pixel.", "Hz", ge=0)
-    map_seed: int = spec(0, "Seed of the static dead/hot pixel maps.", "", ge=0)
+
+
+def _default_detector() -> DetectorConfig:
+    # The detector types' settings live with their family members, which import this
+    # module: look the default type up when a configuration is made, not at import.
+    from soapy_pwfs.families.registry import DETECTORS
+
+    return DETECTORS.get("mkid").Config()
 
 
 @dataclass(frozen=True)
@@ -190,9 +190,11 @@ class PhotometryConfig:
     throughput: float = spec(1.0, "Telescope + WFS optics transmission.", "", gt=0, le=1)
     photons_per_frame: tuple[float, ...] | None = spec(
         None,
-        "Override: photons per frame per band (for flux sweeps); null: from magnitude.",
+        "Override: photons per frame, one for all bands or one per band (for flux "
+        "sweeps); null: from magnitude.",
         "photons",
         ge=0,
+        per_band=True,
     )
 
 
@@ -207,13 +209,33 @@ class DMConfig:
 class ControlConfig:
     """Reconstruction and temporal control."""
 
-    scheme: str = spec(
+    scheme: str | None = spec(
         "combined",
-        "single, summed, combined, weighted or mmse.",
+        "The paper's schemes, each a band reduction and a reconstructor: single "
+        "(single + svd), summed (summed + svd), combined (separate + svd), weighted "
+        "(separate + weighted) or mmse (separate + mmse). null: set by "
+        "control.band_reduction and control.reconstructor (null when either is given "
+        "without it).",
         "",
         choices=("single", "summed", "combined", "weighted", "mmse"),
     )
-    band: int = spec(0, "Band index used by the single scheme.", "", ge=0)
+    band_reduction: str | None = spec(
+        None,
+        "How the detected bands reach the slopes: single (one band, control.band), "
+        "summed (added before the slopes) or separate (each band its own slopes). "
+        "null: from control.scheme; a value must agree with it.",
+        "",
+        registry="band_reduction",
+    )
+    reconstructor: str | None = spec(
+        None,
+        "Control matrix: svd (truncated least squares), weighted (least squares weighted "
+        "by 1 / slope noise) or mmse (minimum variance, KL prior). null: from "
+        "control.scheme; a value must agree with it.",
+        "",
+        registry="reconstructor",
+    )
+    band: int = spec(0, "Band index used by the single band reduction.", "", ge=0)
     gain: float = spec(0.6, "Integrator gain.", "", ge=0, lt=2)
     delay_frames: int = spec(1, "Frames from measurement to DM application.", "frames", ge=1)
     leak: float = spec(0.0, "Integrator leak.", "", ge=0, lt=1)
@@ -455,7 +477,10 @@ class SimulationConfig:
     telescope: TelescopeConfig = section(TelescopeConfig, "Telescope aperture.")
     atmosphere: AtmosphereConfig = section(AtmosphereConfig, "Turbulence.")
     wfs: WFSConfig = section(WFSConfig, "Pyramid WFS.")
-    detector: DetectorConfig = section(DetectorConfig, "WFS detector.")
+    detector: DetectorConfig = field(
+        default_factory=_default_detector,
+        metadata={"doc": "WFS detector.", "unit": "", "section": True, "family": "detector"},
+    )
     photometry: PhotometryConfig = section(PhotometryConfig, "Guide star.")
     dm: DMConfig = section(DMConfig, "Deformable mirror.")
     control: ControlConfig = section(ControlConfig, "Reconstructor and integrator.")

@@ -6,7 +6,9 @@ import itertools
 import math
 
 from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.control.schemes import control_scheme, scheme_key
 from soapy_pwfs.errors import ConfigError, ParameterError
+from soapy_pwfs.families import detector_member
 
 #: Where a parameter name raised by a component lives in the YAML.
 PARAMETER_KEYS = {
@@ -31,20 +33,12 @@ def config_key(parameter: str) -> str:
     return PARAMETER_KEYS.get(parameter, parameter)
 
 
-def _per_band(key: str, values: tuple | None, n_bands: int) -> None:
-    if values is not None and len(values) not in (1, n_bands):
-        raise ConfigError(
-            key, f"needs 1 value or one per band ({n_bands} bands), got {len(values)}"
-        )
-
-
 def band_widths_nm(config: SimulationConfig) -> tuple[float, ...]:
-    """Band widths, defaulting to 10 % of each centre."""
-    waves = config.wfs.wavelengths_nm
+    """Band widths (one per band since the loader), defaulting to 10 % of each centre."""
     widths = config.wfs.bandwidths_nm
     if widths is None:
-        return tuple(0.1 * w for w in waves)
-    return widths if len(widths) == len(waves) else widths * len(waves)
+        return tuple(0.1 * w for w in config.wfs.wavelengths_nm)
+    return widths
 
 
 def validate(config: SimulationConfig) -> None:
@@ -60,10 +54,6 @@ def validate(config: SimulationConfig) -> None:
             "wfs.wavelengths_nm",
             f"bands must be strictly increasing with no repeats (got {list(waves)})",
         )
-    _per_band("wfs.bandwidths_nm", wfs.bandwidths_nm, n_bands)
-    _per_band("wfs.modulation_points", wfs.modulation_points, n_bands)
-    _per_band("detector.quantum_efficiency", config.detector.quantum_efficiency, n_bands)
-    _per_band("photometry.photons_per_frame", config.photometry.photons_per_frame, n_bands)
     widths = band_widths_nm(config)
     for i in range(n_bands - 1):
         upper = waves[i] + widths[i] / 2
@@ -114,53 +104,7 @@ def validate(config: SimulationConfig) -> None:
             f"must be smaller than loop.frames ({config.loop.frames}) "
             f"(got {config.loop.burn_in_frames})",
         )
-    control = config.control
-    if control.scheme == "single" and control.band >= n_bands:
-        raise ConfigError(
-            "control.band", f"must be < {n_bands} (number of bands) for the single scheme"
-        )
-    if control.svd_truncate_count >= config.dm.n_modes:
-        raise ConfigError(
-            "control.svd_truncate_count",
-            f"must be smaller than dm.n_modes ({config.dm.n_modes})",
-        )
-    if config.detector.type == "ccd" and control.scheme not in ("summed", "single"):
-        raise ConfigError(
-            "control.scheme",
-            f"a CCD cannot separate bands: use 'summed' (got {control.scheme!r} with "
-            "detector.type: ccd)",
-        )
-    if config.detector.type == "ccd" and control.scheme == "single" and n_bands > 1:
-        raise ConfigError(
-            "control.scheme",
-            "a CCD sees all bands summed: use 'summed' or a single wavelength in "
-            "wfs.wavelengths_nm",
-        )
-    if control.optical_gain_compensation != "none":
-        if control.scheme not in ("combined", "weighted") or n_bands < 2:
-            raise ConfigError(
-                "control.optical_gain_compensation",
-                "needs the bands kept apart: control.scheme combined or weighted with at "
-                f"least two wfs.wavelengths_nm (got {control.scheme!r}, {n_bands} band(s)); "
-                "or set it to none",
-            )
-        if control.svd_truncate_count or control.svd_rcond is not None:
-            raise ConfigError(
-                "control.optical_gain_compensation",
-                "uses the untruncated least-squares reconstructor: set "
-                "control.svd_truncate_count: 0 and control.svd_rcond: null, or set it to none",
-            )
-        fb = config.frame_builder
-        if fb.type != "fixed_exposure" or fb.stream:
-            raise ConfigError(
-                "control.optical_gain_compensation",
-                "runs in the frame loop only, not on the photon stream: set it to none or "
-                "use frame_builder.type: fixed_exposure with stream: false",
-            )
-    if config.detector.type == "mkid" and config.detector.read_noise_e > 0:
-        raise ConfigError(
-            "detector.read_noise_e", "an MKID has no read noise: set 0 or detector.type: ccd"
-        )
+    _validate_families(config)
     photometry = config.photometry
     if photometry.model == "blackbody" and photometry.temperature_k is None:
         raise ConfigError("photometry.temperature_k", "is required by the blackbody model")
@@ -183,6 +127,48 @@ def validate(config: SimulationConfig) -> None:
     from soapy_pwfs.config.dispersion import validate_dispersion
 
     validate_dispersion(config)
+
+
+def _validate_families(config: SimulationConfig) -> None:
+    """Each family member checks its own keys; then the combinations across families."""
+    detector = detector_member(config)
+    scheme = control_scheme(config)
+    control = config.control
+    n_bands = len(config.wfs.wavelengths_nm)
+    reduction, reconstructor = scheme.reduction, scheme.reconstructor
+    if not detector.separates_bands and reduction.keeps_bands_apart:
+        raise ConfigError(
+            scheme_key(control),
+            f"a {config.detector.type} detector cannot separate bands: use 'summed' (got "
+            f"{scheme.name!r} with detector.type: {config.detector.type})",
+        )
+    if not detector.separates_bands and len(reduction.sensed_bands(n_bands)) < n_bands:
+        raise ConfigError(
+            scheme_key(control),
+            f"a {config.detector.type} detector sees all bands summed: use 'summed' or a "
+            "single wavelength in wfs.wavelengths_nm",
+        )
+    if control.optical_gain_compensation != "none":
+        if not (reduction.keeps_bands_apart and reconstructor.least_squares) or n_bands < 2:
+            raise ConfigError(
+                "control.optical_gain_compensation",
+                "needs the bands kept apart: control.scheme combined or weighted with at "
+                f"least two wfs.wavelengths_nm (got {scheme.name!r}, {n_bands} band(s)); "
+                "or set it to none",
+            )
+        if control.svd_truncate_count or control.svd_rcond is not None:
+            raise ConfigError(
+                "control.optical_gain_compensation",
+                "uses the untruncated least-squares reconstructor: set "
+                "control.svd_truncate_count: 0 and control.svd_rcond: null, or set it to none",
+            )
+        fb = config.frame_builder
+        if fb.type != "fixed_exposure" or fb.stream:
+            raise ConfigError(
+                "control.optical_gain_compensation",
+                "runs in the frame loop only, not on the photon stream: set it to none or "
+                "use frame_builder.type: fixed_exposure with stream: false",
+            )
 
 
 #: Smallest r0(lambda) / phase pixel for any sensing band. Measured (docs/results.md,
@@ -209,10 +195,8 @@ def required_oversampling(config: SimulationConfig) -> int:
 
 
 def _sensing_bands(config: SimulationConfig) -> list[float]:
-    wfs = config.wfs
-    if config.control.scheme == "single":
-        return [wfs.wavelengths_nm[config.control.band]]
-    return list(wfs.wavelengths_nm)
+    waves = config.wfs.wavelengths_nm
+    return [waves[i] for i in control_scheme(config).reduction.sensed_bands(len(waves))]
 
 
 def sampling_warnings(config: SimulationConfig) -> list[str]:

@@ -356,7 +356,8 @@ class MKIDDetector:
         ``n_bands + 1`` measured-bin edges [nm], ascending, bracketing each centre.
         Default: midpoints, outer edges 0 and +inf.
     dead_time_us : float
-        Non-paralyzable dead time after each detected photon [us], >= 0.
+        Non-paralyzable dead time after each detected photon [us], >= 0; default 0
+        (the ideal counter, as ``detector.dead_time_us``; measured arrays: ~10).
     pixel_yield : float
         Probability that a pixel works, in (0, 1].
     quantum_efficiency : float or sequence of float
@@ -407,7 +408,7 @@ class MKIDDetector:
         reference_wavelength_nm: float = 1000.0,
         resolution_scaling: ResolutionScaling = "constant_energy_width",
         band_edges_nm: Sequence[float] | None = None,
-        dead_time_us: float = 10.0,
+        dead_time_us: float = 0.0,
         pixel_yield: float = 1.0,
         quantum_efficiency: float | Sequence[float] = 1.0,
         hot_pixel_fraction: float = 0.0,

@@ -72,6 +72,7 @@ def variants(
             out[f"mkid_R{r:g}|{tag}"] = common | {
                 "detector.type": "mkid",
                 "detector.resolving_power": float(r),
+                "detector.reference_wavelength_nm": centre_nm,
                 "dispersion.measured_bands": measured_bins(f, r, n_sub),
                 "control.scheme": "combined",
             }

@@ -1,0 +1,131 @@
+"""The ``mkid`` detector type: an energy-resolving photon-counting array."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from soapy_pwfs.config.schema import DetectorConfig, SimulationConfig, spec
+from soapy_pwfs.detectors.mkid import MKIDDetector, resolving_power_at
+from soapy_pwfs.errors import ConfigError
+from soapy_pwfs.families.registry import DETECTORS
+
+
+@dataclass(frozen=True)
+class MKIDDetectorConfig(DetectorConfig):
+    """``detector`` keys of ``type: mkid``."""
+
+    resolving_power: float = spec(
+        math.inf,
+        "MKID energy resolution R = E/dE at the reference wavelength (.inf: perfect).",
+        "",
+        gt=0,
+    )
+    reference_wavelength_nm: float = spec(
+        1000.0, "Wavelength at which resolving_power holds.", "nm", gt=0
+    )
+    resolution_scaling: str = spec(
+        "constant_energy_width",
+        "How R varies with wavelength.",
+        "",
+        choices=("constant_energy_width", "constant_R", "fano"),
+    )
+    dead_time_us: float = spec(
+        0.0, "MKID non-paralyzable dead time (measured: ~10 us).", "us", ge=0
+    )
+    pixel_yield: float = spec(1.0, "Fraction of working MKID pixels (typical 0.9).", "", gt=0, le=1)
+    hot_pixel_fraction: float = spec(0.0, "Fraction of alive pixels that are hot.", "", ge=0, lt=1)
+    hot_pixel_rate_hz: float = spec(1e4, "False count rate of a hot pixel.", "Hz", ge=0)
+    dark_count_rate_hz: float = spec(0.0, "Dark count rate per pixel.", "Hz", ge=0)
+    map_seed: int = spec(0, "Seed of the static dead/hot pixel maps.", "", ge=0)
+
+
+def require_finite(key: str, value: float, fix: str) -> None:
+    """ConfigError on ``key`` unless ``value`` is a finite number."""
+    if not math.isfinite(value):
+        raise ConfigError(key, f"must be finite (got {value!r}); {fix}")
+
+
+def frame_time_s(config: SimulationConfig) -> float:
+    """One WFS frame [s], checked."""
+    require_finite("loop.frame_rate_hz", config.loop.frame_rate_hz, "give the rate in Hz")
+    return 1.0 / config.loop.frame_rate_hz
+
+
+@DETECTORS.register("mkid")
+class MKIDMember:
+    """MKID settings of a configuration, and the :class:`MKIDDetector` they make."""
+
+    Config: ClassVar[type] = MKIDDetectorConfig
+    separates_bands: ClassVar[bool] = True
+    type_name: ClassVar[str]
+
+    def __init__(
+        self,
+        settings: MKIDDetectorConfig,
+        wavelengths_nm: tuple[float, ...],
+        frame_time_s: float,
+    ) -> None:
+        self.settings = settings
+        self.wavelengths_nm = tuple(wavelengths_nm)
+        self.frame_time_s = frame_time_s
+
+    @classmethod
+    def from_config(cls, config: SimulationConfig) -> MKIDMember:
+        """Settings checked beyond the schema's bounds (what the detector would refuse)."""
+        det = config.detector
+        if not isinstance(det, MKIDDetectorConfig):
+            raise ConfigError("detector.type", f"is {det.type!r}, not 'mkid'")
+        for key, fix in (
+            ("reference_wavelength_nm", "give a wavelength in nm"),
+            ("dead_time_us", "use 0 for no dead time"),
+            ("hot_pixel_rate_hz", "give a rate in Hz"),
+            ("dark_count_rate_hz", "use 0 for no dark counts"),
+        ):
+            require_finite(f"detector.{key}", getattr(det, key), fix)
+        return cls(det, config.wfs.wavelengths_nm, frame_time_s(config))
+
+    def build(self, shape: tuple[int, int]) -> MKIDDetector:
+        """The detector; its static pixel maps are drawn from ``map_seed``."""
+        s = self.settings
+        qe = s.quantum_efficiency
+        return MKIDDetector(
+            shape,
+            self.wavelengths_nm,
+            self.frame_time_s,
+            resolving_power=s.resolving_power,
+            reference_wavelength_nm=s.reference_wavelength_nm,
+            resolution_scaling=s.resolution_scaling,
+            dead_time_us=s.dead_time_us,
+            pixel_yield=s.pixel_yield,
+            quantum_efficiency=qe[0] if len(set(qe)) == 1 else list(qe),
+            hot_pixel_fraction=s.hot_pixel_fraction,
+            hot_pixel_rate_hz=s.hot_pixel_rate_hz,
+            dark_count_rate_hz=s.dark_count_rate_hz,
+            rng=np.random.default_rng(s.map_seed),
+        )
+
+    def cache_key(self) -> dict[str, Any]:
+        """Every setting but photon noise (calibration is noiseless)."""
+        return asdict(self.settings) | {"photon_noise": None}
+
+    @property
+    def linear(self) -> bool:
+        """No dead time and no false counts: counts are proportional to flux."""
+        s = self.settings
+        return s.dead_time_us == 0 and s.dark_count_rate_hz == 0 and s.hot_pixel_fraction == 0
+
+    def resolving_power_per_band(self, wavelengths_nm: tuple[float, ...]) -> list[float]:
+        """R at each band centre."""
+        s = self.settings
+        return [
+            float(
+                resolving_power_at(
+                    w, s.resolving_power, s.reference_wavelength_nm, s.resolution_scaling
+                )
+            )
+            for w in wavelengths_nm
+        ]

@@ -143,7 +143,7 @@ def _schema_default(key: str):
 def _same(a, b) -> bool:
     if isinstance(a, float) and isinstance(b, float) and math.isinf(a):
         return a == b
-    return a == b and type(a) is type(b) or (a == b and {type(a), type(b)} <= {int, float})
+    return (a == b and type(a) is type(b)) or (a == b and {type(a), type(b)} <= {int, float})
 
 
 @pytest.mark.parametrize(("key", "target", "parameter", "convert"), FEEDS)
@@ -155,8 +155,7 @@ def test_schema_default_is_the_constructor_default(key, target, parameter, conve
         return  # required: the configuration's value is the only one
     expected = convert(_schema_default(key))
     assert _same(expected, default), (
-        f"{key} defaults to {expected!r} but {target.__qualname__}({parameter}=...) "
-        f"to {default!r}"
+        f"{key} defaults to {expected!r} but {target.__qualname__}({parameter}=...) to {default!r}"
     )
 
 

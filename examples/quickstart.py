@@ -36,6 +36,7 @@ atmosphere = Atmosphere(
     layers=[Layer(1.0, 10.0, 0.0)],
     frame_time_s=frame_time,
     rng=rng,
+    interpolation_order=1,  # bilinear, the fastest (YAML runs default to 3, cubic)
 )
 science = ScienceCamera(pupil, wavelength_nm=1650.0, burn_in_frames=30)
 integrator = Integrator(dm.n_modes, gain=0.6, delay_frames=1)

@@ -307,11 +307,11 @@ class Atmosphere:
     rng : numpy.random.Generator
         Source of all randomness. One independent child generator is spawned per layer
         (``rng.spawn``), so the parent's own stream is not consumed.
-    interpolation_order : int, optional
+    interpolation_order : int
         Read-out interpolation for non-integer positions (oblique winds, sub-pixel
         offsets): 1 = bilinear (fastest; ~20 % low structure function at 1 px,
-        ~10 % at 2 px), 3 = cubic spline (default, as ``atmosphere.interpolation_order``;
-        ~6 % low at 1 px, ~3x the read-out cost).
+        ~10 % at 2 px), 3 = cubic spline (~6 % low at 1 px, ~3x the read-out cost).
+        No default: ``atmosphere.interpolation_order`` is the one source (3).
         Axis-aligned whole-pixel shifts are read exactly either way.
 
     Notes
@@ -347,7 +347,7 @@ class Atmosphere:
         frame_time_s: float,
         rng: np.random.Generator,
         *,
-        interpolation_order: int = 3,
+        interpolation_order: int,
     ) -> None:
         if interpolation_order not in (1, 3) or isinstance(interpolation_order, bool):
             raise ParameterError(

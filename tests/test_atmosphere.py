@@ -88,6 +88,7 @@ def test_structure_function_matches_von_karman() -> None:
             [Layer(1.0, speed, 0.0)],
             FRAME_TIME_S,
             np.random.default_rng(seed),
+            interpolation_order=1,
         )
         for _ in range(4):
             phase = _phase_rad(atm.next_opd_nm())
@@ -123,6 +124,7 @@ def test_frame_zero_is_the_burnt_in_aotools_screen_in_nm() -> None:
         [Layer(1.0, 0.0, 90.0)],
         FRAME_TIME_S,
         np.random.default_rng(seed),
+        interpolation_order=1,
     )
     size = atm.screen_size
     assert size == 50  # ceil(32 sqrt 2) + 4 = 50, already of the parity of 32
@@ -225,7 +227,14 @@ def test_same_seed_same_sequence_different_seed_differs() -> None:
 
     def sequence(seed: int) -> list[np.ndarray]:
         atm = Atmosphere(
-            24, PIXEL_SCALE_M, 0.12, 25.0, layers, FRAME_TIME_S, np.random.default_rng(seed)
+            24,
+            PIXEL_SCALE_M,
+            0.12,
+            25.0,
+            layers,
+            FRAME_TIME_S,
+            np.random.default_rng(seed),
+            interpolation_order=1,
         )
         return [atm.opd_nm()] + [atm.next_opd_nm() for _ in range(4)]
 
@@ -250,7 +259,14 @@ def test_layers_split_r0_and_add_independently() -> None:
         # Axis-aligned whole-pixel moves: exact read-out, so no interpolation smoothing.
         layers = [Layer(f, speed, d) for f, d in zip(fractions, (0.0, 90.0, 180.0), strict=True)]
         atm = Atmosphere(
-            n, PIXEL_SCALE_M, r0, L0, layers, FRAME_TIME_S, np.random.default_rng(seed)
+            n,
+            PIXEL_SCALE_M,
+            r0,
+            L0,
+            layers,
+            FRAME_TIME_S,
+            np.random.default_rng(seed),
+            interpolation_order=1,
         )
         for _ in range(6):
             atm.step()
@@ -281,7 +297,16 @@ def test_layers_split_r0_and_add_independently() -> None:
 def test_layers_with_identical_wind_are_different_screens() -> None:
     # One child generator per layer: two layers with the same wind must not coincide.
     layers = [Layer(0.5, 10.0, 0.0), Layer(0.5, 10.0, 0.0)]
-    atm = Atmosphere(16, PIXEL_SCALE_M, 0.12, 25.0, layers, FRAME_TIME_S, np.random.default_rng(0))
+    atm = Atmosphere(
+        16,
+        PIXEL_SCALE_M,
+        0.12,
+        25.0,
+        layers,
+        FRAME_TIME_S,
+        np.random.default_rng(0),
+        interpolation_order=1,
+    )
     first, second = atm.layer_opds_nm()
     assert np.max(np.abs(first - second)) > 0.5 * np.std(first)
 
@@ -298,6 +323,7 @@ def _kwargs(**changes: object) -> dict[str, object]:
         "layers": [Layer(1.0, 10.0, 0.0)],
         "frame_time_s": 1e-3,
         "rng": np.random.default_rng(0),
+        "interpolation_order": 1,
     }
     base.update(changes)
     return base

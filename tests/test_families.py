@@ -295,21 +295,33 @@ def test_keys_of_another_detector_type():
     assert err.key == "detector.read_nosie_e" and "read_noise_e" in str(err)
 
 
+INF = float("inf")
+
+
 @pytest.mark.parametrize(
     ("detector", "key"),
     [
-        ({"dead_time_us": ".inf"}, "detector.dead_time_us"),
-        ({"hot_pixel_rate_hz": ".inf"}, "detector.hot_pixel_rate_hz"),
-        ({"dark_count_rate_hz": ".inf"}, "detector.dark_count_rate_hz"),
-        ({"reference_wavelength_nm": ".inf"}, "detector.reference_wavelength_nm"),
-        ({"type": "ccd", "read_noise_e": ".inf"}, "detector.read_noise_e"),
+        ({"dead_time_us": INF}, "detector.dead_time_us"),
+        ({"hot_pixel_rate_hz": INF}, "detector.hot_pixel_rate_hz"),
+        ({"dark_count_rate_hz": INF}, "detector.dark_count_rate_hz"),
+        ({"reference_wavelength_nm": INF}, "detector.reference_wavelength_nm"),
+        ({"type": "ccd", "read_noise_e": INF}, "detector.read_noise_e"),
     ],
 )
 def test_what_a_detector_refuses_is_refused_at_load_with_its_key(detector, key):
     # before: a ValueError from the constructor at build time, reported as 'detector'
-    data = {"detector": detector, "control": {"scheme": "summed"}}
-    data["detector"] = {k: float("inf") if v == ".inf" else v for k, v in detector.items()}
-    assert error_for(data).key == key
+    assert error_for({"detector": detector, "control": {"scheme": "summed"}}).key == key
+
+
+def test_a_member_that_checks_less_still_gets_its_exact_key(toy_members, monkeypatch):
+    def refuse(self, shape):
+        raise ValueError("gain_e_per_photon must be a power of two (got 3.0)")
+
+    monkeypatch.setattr(GainMember, "build", refuse)
+    config = config_from_dict({**TINY, "detector": {"type": "toy_gain", "gain_e_per_photon": 3}})
+    with pytest.raises(ConfigError) as info:
+        build(config)
+    assert info.value.key == "detector.gain_e_per_photon"
 
 
 # --- one value or one per band, resolved once at load

@@ -6,6 +6,7 @@ import numpy as np
 
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.schemes import control_pair
+from soapy_pwfs.families import detector_member
 from soapy_pwfs.errors import ConfigError, ParameterError
 
 
@@ -85,10 +86,11 @@ def validate_dispersion(config: SimulationConfig) -> None:
     count = disp.measured_bands
     n = len(config.wfs.wavelengths_nm)
     if count is not None:
-        if config.detector.type == "ccd":
+        if not detector_member(config).separates_bands:
             raise ConfigError(
                 "dispersion.measured_bands",
-                "a CCD sums every band into one image: remove it (or use detector.type: mkid)",
+                f"a {config.detector.type} detector sums every band into one image: remove "
+                "it (or use detector.type: mkid)",
             )
         if count > n or n % count:
             divisors = [d for d in range(1, n + 1) if n % d == 0]

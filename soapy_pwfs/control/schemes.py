@@ -136,8 +136,9 @@ def control_pair(control) -> tuple[str, str]:
             raise ConfigError(
                 f"control.{key}",
                 f"{given!r} contradicts control.scheme: {control.scheme} (band reduction "
-                f"{pair[0]}, reconstructor {pair[1]}); remove one of the two, or give "
-                "control.band_reduction and control.reconstructor without control.scheme",
+                f"{pair[0]}, reconstructor {pair[1]}); remove one of the two (with "
+                "control.scheme: null, control.band_reduction and control.reconstructor "
+                "pick any pair)",
             )
     return pair
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -200,6 +201,97 @@ def kl_prior_variance_nm2(config: SimulationConfig, dm: ModalDM) -> np.ndarray:
     return np.var(np.array(samples), axis=0) + 1e-6
 
 
+def build_sensor(
+    config: SimulationConfig,
+    pyramid: PolychromaticPyramid,
+    detector: Detector,
+    photons: np.ndarray,
+) -> PyramidSensor:
+    """The sensor: optics, detector, and the configured band reduction."""
+    return PyramidSensor(
+        pyramid,
+        detector,
+        photons,
+        control_scheme(config),
+        config.wfs.normalisation,
+        config.wfs.valid_threshold,
+        config.detector.photon_noise,
+        band_groups=band_groups(config),
+    )
+
+
+def build_dm(config: SimulationConfig, pupil: np.ndarray, cache: DiskCache) -> ModalDM:
+    """Modal DM on the KL basis (cached on disk)."""
+    n_phase = pupil.shape[0]
+    kl_inputs = {
+        "v": __version__,
+        "n": config.dm.n_modes,
+        "px": n_phase,
+        "obs": config.telescope.central_obstruction,
+        **({"edge": config.wfs.pupil_edge} if config.wfs.pupil_edge != "binary" else {}),
+    }
+    kl_key = _hash(kl_inputs)
+    cached = cache.load("kl", kl_key, shapes={"modes": (config.dm.n_modes, n_phase, n_phase)})
+    if cached is None:
+        modes = make_kl_modes(config.dm.n_modes, pupil, config.telescope.central_obstruction)
+        cache.save("kl", kl_key, inputs=kl_inputs, modes=modes.astype(np.float32))
+    else:
+        modes = cached["modes"].astype(float)
+    return ModalDM(modes, pupil)
+
+
+def calibrate(
+    config: SimulationConfig,
+    sensor: PyramidSensor,
+    dm: ModalDM,
+    photons: np.ndarray,
+    cache: DiskCache,
+    progress: ProgressCallback | None = None,
+) -> np.ndarray:
+    """Push-pull interaction matrix (cached on disk, keyed by :func:`calibration_inputs`)."""
+    im_inputs = calibration_inputs(config, photons)
+    im_key = _hash(im_inputs)
+    cached = cache.load(
+        "interaction", im_key, shapes={"interaction": (sensor.n_slopes, dm.n_modes)}
+    )
+    if cached is not None:
+        return cached["interaction"]
+    interaction = sensor.interaction_matrix(
+        dm.opd_nm, dm.n_modes, config.control.pushpull_nm, progress=progress
+    )
+    cache.save("interaction", im_key, inputs=im_inputs, interaction=interaction)
+    return interaction
+
+
+def build_atmosphere(config: SimulationConfig, n_phase: int) -> Atmosphere:
+    """Frozen-flow layers on the phase grid, drawn from ``[seed, 1]``."""
+    atm = config.atmosphere
+    return Atmosphere(
+        n_phase,
+        config.telescope.diameter_m / n_phase,
+        atm.r0_500nm_m,
+        atm.L0_m,
+        [Layer(lay.fraction, lay.wind_speed_m_s, lay.wind_direction_deg) for lay in atm.layers],
+        1.0 / config.loop.frame_rate_hz,
+        np.random.default_rng([config.seed, 1]),
+        interpolation_order=atm.interpolation_order,
+    )
+
+
+def build_science(config: SimulationConfig, pupil: np.ndarray) -> ScienceCamera:
+    """Science camera at ``science.wavelength_nm``."""
+    return ScienceCamera(
+        pupil,
+        config.science.wavelength_nm,
+        config.science.padding,
+        config.loop.burn_in_frames,
+        # single-threaded like the WFS workers, so no FFTW thread spins between them
+        backend=FFTBackend(
+            config.numerics.precision, threads=1, planner=config.numerics.fft_planner
+        ),
+    )
+
+
 def build(
     config: SimulationConfig,
     progress: ProgressCallback | None = None,
@@ -215,90 +307,28 @@ def build(
     cache_dir : pathlib.Path, optional
         Cache location; default :func:`default_cache_dir`.
     """
-    import time
-
     timings: dict[str, float] = {}
     cache = DiskCache(cache_dir, config.numerics.cache)
     t0 = time.perf_counter()
     pupil, pyramid = build_optics(config)
     photons = photons_for(config)
     detector = build_detector(config, (pyramid.geometry.detector_size_px,) * 2)
-    sensor = PyramidSensor(
-        pyramid,
-        detector,
-        photons,
-        control_scheme(config),
-        config.wfs.normalisation,
-        config.wfs.valid_threshold,
-        config.detector.photon_noise,
-        band_groups=band_groups(config),
-    )
+    sensor = build_sensor(config, pyramid, detector, photons)
     timings["optics_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    kl_inputs = {
-        "v": __version__,
-        "n": config.dm.n_modes,
-        "px": pyramid.geometry.n_phase,
-        "obs": config.telescope.central_obstruction,
-        **({"edge": config.wfs.pupil_edge} if config.wfs.pupil_edge != "binary" else {}),
-    }
-    kl_key = _hash(kl_inputs)
-    n_phase = pyramid.geometry.n_phase
-    cached = cache.load("kl", kl_key, shapes={"modes": (config.dm.n_modes, n_phase, n_phase)})
-    if cached is None:
-        modes = make_kl_modes(config.dm.n_modes, pupil, config.telescope.central_obstruction)
-        cache.save("kl", kl_key, inputs=kl_inputs, modes=modes.astype(np.float32))
-    else:
-        modes = cached["modes"].astype(float)
-    dm = ModalDM(modes, pupil)
+    dm = build_dm(config, pupil, cache)
     timings["kl_basis_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    im_inputs = calibration_inputs(config, photons)
-    im_key = _hash(im_inputs)
-    cached = cache.load(
-        "interaction", im_key, shapes={"interaction": (sensor.n_slopes, dm.n_modes)}
-    )
-    if cached is None:
-        interaction = sensor.interaction_matrix(
-            dm.opd_nm, dm.n_modes, config.control.pushpull_nm, progress=progress
-        )
-        cache.save(
-            "interaction",
-            im_key,
-            inputs=im_inputs,
-            interaction=interaction,
-        )
-    else:
-        interaction = cached["interaction"]
+    interaction = calibrate(config, sensor, dm, photons, cache, progress)
     timings["interaction_matrix_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     control = build_control_matrix(config, sensor, dm, interaction)
     timings["control_matrix_s"] = time.perf_counter() - t0
 
-    atm_cfg = config.atmosphere
-    atmosphere = Atmosphere(
-        pyramid.geometry.n_phase,
-        config.telescope.diameter_m / pyramid.geometry.n_phase,
-        atm_cfg.r0_500nm_m,
-        atm_cfg.L0_m,
-        [Layer(lay.fraction, lay.wind_speed_m_s, lay.wind_direction_deg) for lay in atm_cfg.layers],
-        1.0 / config.loop.frame_rate_hz,
-        np.random.default_rng([config.seed, 1]),
-        interpolation_order=atm_cfg.interpolation_order,
-    )
-    science = ScienceCamera(
-        pupil,
-        config.science.wavelength_nm,
-        config.science.padding,
-        config.loop.burn_in_frames,
-        # single-threaded like the WFS workers, so no FFTW thread spins between them
-        backend=FFTBackend(
-            config.numerics.precision, threads=1, planner=config.numerics.fft_planner
-        ),
-    )
+    n_phase = pyramid.geometry.n_phase
     return Components(
         config,
         pupil,
@@ -306,8 +336,8 @@ def build(
         detector,
         sensor,
         dm,
-        atmosphere,
-        science,
+        build_atmosphere(config, n_phase),
+        build_science(config, pupil),
         interaction,
         control,
         photons,

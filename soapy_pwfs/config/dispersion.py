@@ -6,8 +6,8 @@ import numpy as np
 
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.schemes import control_pair
-from soapy_pwfs.families import detector_member
 from soapy_pwfs.errors import ConfigError, ParameterError
+from soapy_pwfs.families import detector_member
 
 
 def _prism(config: SimulationConfig):

@@ -11,6 +11,7 @@ import numpy as np
 from soapy_pwfs.config.schema import DetectorConfig, SimulationConfig, spec
 from soapy_pwfs.detectors.mkid import MKIDDetector, resolving_power_at
 from soapy_pwfs.errors import ConfigError
+from soapy_pwfs.families.checks import frame_time_s, require_finite
 from soapy_pwfs.families.registry import DETECTORS
 
 
@@ -41,18 +42,6 @@ class MKIDDetectorConfig(DetectorConfig):
     hot_pixel_rate_hz: float = spec(1e4, "False count rate of a hot pixel.", "Hz", ge=0)
     dark_count_rate_hz: float = spec(0.0, "Dark count rate per pixel.", "Hz", ge=0)
     map_seed: int = spec(0, "Seed of the static dead/hot pixel maps.", "", ge=0)
-
-
-def require_finite(key: str, value: float, fix: str) -> None:
-    """ConfigError on ``key`` unless ``value`` is a finite number."""
-    if not math.isfinite(value):
-        raise ConfigError(key, f"must be finite (got {value!r}); {fix}")
-
-
-def frame_time_s(config: SimulationConfig) -> float:
-    """One WFS frame [s], checked."""
-    require_finite("loop.frame_rate_hz", config.loop.frame_rate_hz, "give the rate in Hz")
-    return 1.0 / config.loop.frame_rate_hz
 
 
 @DETECTORS.register("mkid")

@@ -19,13 +19,21 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
-from soapy_pwfs.analysis.convergence import Numerics, relative_change, sensitivity_and_tilt
+from soapy_pwfs.analysis.convergence import (
+    PAPER_OPTICS,
+    Numerics,
+    modulation_points_for_spacing,
+    relative_change,
+    sensitivity_and_tilt,
+)
+from soapy_pwfs.cache import atomic_write_text
+from soapy_pwfs.optics.geometry import make_geometry
+from soapy_pwfs.optics.pyramid import modulation_radius_lambda_over_d
 
 OUT = Path(__file__).parent / "results" / "convergence"
 DEFAULT = Numerics()
@@ -67,10 +75,6 @@ COMBINATION = {
 
 def cost(numerics: Numerics, wavelength_nm: float) -> float:
     """Relative cost of a case: modulation points x FFT area (millions)."""
-    from soapy_pwfs.analysis.convergence import PAPER_OPTICS, modulation_points_for_spacing
-    from soapy_pwfs.optics.geometry import make_geometry
-    from soapy_pwfs.optics.pyramid import modulation_radius_lambda_over_d
-
     o = PAPER_OPTICS
     g = make_geometry(
         o["detector_pupil_px"],
@@ -96,9 +100,7 @@ def compute(out: Path, numerics: Numerics, wavelength_nm: float, threads: int | 
     result = sensitivity_and_tilt(numerics, wavelength_nm, threads=threads)
     result["wall_s"] = time.perf_counter() - t0
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(result))
-    tmp.replace(path)
+    atomic_write_text(path, json.dumps(result))
     print(f"  {wavelength_nm:g} nm {numerics.label()}: {result['wall_s']:.1f} s", file=sys.stderr)
     return result
 

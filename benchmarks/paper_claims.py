@@ -216,6 +216,8 @@ def claims(root: Path, profile: str, level: float) -> list[tuple[str, str, str, 
 def composite_figure(root: Path, profile: str, png: Path) -> Path:
     """Strehl vs magnitude of every scheme: figure 6's schemes with figure 3's 0.08"
     single-band curves (the quick profile of figure 6 does not repeat them)."""
+    # Only the figure needs matplotlib (and its Agg backend, chosen before pyplot):
+    # the claims table is computed without it.
     import matplotlib
 
     matplotlib.use("Agg")

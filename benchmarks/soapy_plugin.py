@@ -24,10 +24,12 @@ import argparse
 import contextlib
 import io
 import json
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from soapy_pwfs import soapy_plugin as sp
 
@@ -120,10 +122,6 @@ def compare(modes: int, frames: int) -> dict:
 
 def _prepare_soapy_pyramid(overrides: dict, imat: bool = True) -> tuple[object, float]:
     """Soapy's Pyramid from the same file with the plug-in keys taken out."""
-    import tempfile
-
-    import yaml
-
     raw = yaml.safe_load(CONF.read_text())
     for key in [k.name for k in sp.PLUGIN_KEYS] + ["detector"]:
         raw["WFS"][0].pop(key, None)

@@ -9,6 +9,10 @@ the FFT plans and caches of one case do not help the next. Per case:
 - ``ratio``: frame time / floor, and time per modulation point;
 - ``peak_rss_mib``: peak resident memory of the case's process.
 
+Each closed-loop case also reports ``loop_over_wfs``: its loop frame over its own WFS
+frame (the optics alone), measured interleaved in one process (:func:`loop_overhead`),
+the issue-9 figure (target <= 1.15 at 160 phase px).
+
 Timings are checked before they are reported (:func:`checked_timings`): a set of
 repeats whose slowest is more than ``MAX_SPREAD`` times its fastest, or a frame faster
 than the FFTs it contains (the batched floor, or the separable path's own FFTs), says
@@ -32,10 +36,26 @@ import subprocess
 import sys
 import tempfile
 import time
+import tracemalloc
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
+from soapy_pwfs.build import build_detector, build_optics, photons_for
+from soapy_pwfs.cache import WisdomFile, atomic_write_text
+from soapy_pwfs.config import load_config
+from soapy_pwfs.control.schemes import make_scheme
+from soapy_pwfs.detectors.mkid import PhotonStream
+from soapy_pwfs.loop import Simulation
+from soapy_pwfs.optics import PolychromaticPyramid, make_geometry
+from soapy_pwfs.optics.fft import FFTBackend
+from soapy_pwfs.optics.submodulation import SubModulatedPyramid
+from soapy_pwfs.sensor import PyramidSensor
+from soapy_pwfs.stream.builders import FixedExposureBuilder
+from soapy_pwfs.stream.loop import stream_atmosphere
+from soapy_pwfs.threads import single_threaded_blas
 
 Report = Callable[[str], None]
 
@@ -145,12 +165,9 @@ def wfs_case(
     precision: str = "single",
 ) -> dict:
     """Time one noiseless frame of a polychromatic pyramid and its FFT floor."""
-    from soapy_pwfs.optics import PolychromaticPyramid, make_geometry
-    from soapy_pwfs.optics.fft import FFTBackend
-    from soapy_pwfs.threads import single_threaded_blas
 
     geometry = make_geometry(detector_pupil_px, oversampling, 4)
-    backend = FFTBackend(precision=precision)
+    backend = FFTBackend(precision, wisdom=WisdomFile.default(precision))
     t0 = time.perf_counter()
     pyramid = PolychromaticPyramid(
         list(wavelengths_nm),
@@ -220,8 +237,6 @@ def wfs_case(
 
 def _own_fft_times(prop, repeats: int) -> list[float]:
     """The separable path's own row and column FFTs alone, on its worker threads."""
-    from concurrent.futures import ThreadPoolExecutor
-
     schedule = prop._separable_schedule(1)
     workers = prop._workers()
     size = prop.fft_size
@@ -251,9 +266,6 @@ def loop_case(
 ) -> dict:
     """Set-up times (empty cache) and seconds per closed-loop frame of a configuration
     (``overrides``: dotted keys, e.g. a single-band scheme of a two-band file)."""
-    from soapy_pwfs.config import load_config
-    from soapy_pwfs.loop import Simulation
-
     with tempfile.TemporaryDirectory() as cache:
         config = load_config(
             config_path,
@@ -264,6 +276,7 @@ def loop_case(
         build_s = time.perf_counter() - t0
         sim.run(frames=5)
         result = sim.run()
+        overhead = loop_overhead(sim)
     return {
         "case": "loop",
         "label": label,
@@ -276,7 +289,37 @@ def loop_case(
         "seconds_per_frame": result.seconds_per_frame,
         "frames": frames,
         "long_exposure_strehl": result.long_exposure_strehl,
+        **overhead,
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+
+
+def loop_overhead(sim: Simulation, rounds: int = 5, frames: int = 20) -> dict:
+    """Closed-loop frame against its WFS frame (the optics alone), interleaved.
+
+    Each round runs ``frames`` loop frames, then times ``frames`` noiseless optics
+    calls on the same sensor; the ratio of each round compares two numbers taken
+    within seconds of each other, so a machine shared with other work moves both.
+
+    Returns
+    -------
+    dict
+        ``loop_frame_ms`` and ``loop_wfs_frame_ms`` (medians over rounds),
+        ``loop_over_wfs`` (median of the rounds' ratios) and ``loop_over_wfs_rounds``.
+    """
+    pyramid = sim.components.pyramid
+    opd = sim.components.atmosphere.opd_nm()
+    loop_ms, wfs_ms = [], []
+    for _ in range(rounds):
+        loop_ms.append(1e3 * sim.run(frames=frames).seconds_per_frame)
+        with single_threaded_blas():  # as inside the loop
+            wfs_ms.append(float(np.median(repeat_ms(lambda: pyramid.intensity(opd), frames))))
+    ratios = [a / b for a, b in zip(loop_ms, wfs_ms, strict=True)]
+    return {
+        "loop_frame_ms": float(np.median(loop_ms)),
+        "loop_wfs_frame_ms": float(np.median(wfs_ms)),
+        "loop_over_wfs": float(np.median(ratios)),
+        "loop_over_wfs_rounds": [round(r, 3) for r in ratios],
     }
 
 
@@ -297,7 +340,7 @@ def _subprocess_case(kind: str, payload: dict, report: Report) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _peer_cases(report: Report) -> list[dict]:
+def _peer_cases(report: Report, oopao_phase_px: str = "80") -> list[dict]:
     root = Path(__file__).resolve().parents[1]
     python = root / ".peers" / "bin" / "python"
     scripts = root.parent / "shared" / "peers"
@@ -307,7 +350,9 @@ def _peer_cases(report: Report) -> list[dict]:
         return results
     for name in ("time_oopao.py", "time_specula.py", "time_hcipy.py"):
         report(f"  peer {name}")
-        env = {**os.environ, "RES": "80", "NREP": "15"}
+        # OOPAO also at the campaign's 160 phase px (issue 9); the others at 80.
+        res = oopao_phase_px if name == "time_oopao.py" else "80"
+        env = {**os.environ, "RES": res, "NREP": "15"}
         out = subprocess.run(
             [str(python), str(scripts / name)],
             capture_output=True,
@@ -366,7 +411,11 @@ def summarise(cases: list[dict]) -> dict:
     )
     if ours and peers:
         oopao = [
-            p for p in peers if p.get("code") == "OOPAO" and p.get("points_choice") == "default"
+            p
+            for p in peers
+            if p.get("code") == "OOPAO"
+            and p.get("points_choice") == "default"
+            and p.get("phase_px", 80) == 80
         ]
         specula = [
             p for p in peers if p.get("code") == "SPECULA" and "PolyCrom" in str(p.get("object"))
@@ -378,6 +427,17 @@ def summarise(cases: list[dict]) -> dict:
             summary["speedup_vs_specula_polycrom"] = round(
                 min(p["t_frame_ms"] for p in specula) / ours["wfs_frame_ms"], 2
             )
+    ours_160 = next((c for c in wfs if c["phase_px"] == 160 and len(c["bands_nm"]) == 2), None)
+    oopao_160 = [
+        p
+        for p in peers
+        if p.get("code") == "OOPAO"
+        and p.get("points_choice") == "default"
+        and p.get("phase_px") == 160
+    ]
+    if ours_160 and len(oopao_160) == 2:
+        both = sum(p.get("t_prop_ms", p.get("t_frame_ms", 0)) for p in oopao_160)
+        summary["speedup_vs_oopao_both_bands_160px"] = round(both / ours_160["wfs_frame_ms"], 2)
     scaling = sorted(
         (c for c in wfs if len(c["bands_nm"]) == 2 and c["points"] != [40, 16]),
         key=lambda c: c["phase_px"],
@@ -404,6 +464,7 @@ def summarise(cases: list[dict]) -> dict:
             name = c.get("label") or "+".join(f"{w:g}" for w in c["bands_nm"])
             summary["closed_loop_" + name] = {
                 "seconds_per_frame": round(c["seconds_per_frame"], 4),
+                "loop_over_wfs_frame": round(c["loop_over_wfs"], 3),
                 "interaction_matrix_s": round(c["setup_s"]["interaction_matrix_s"], 1),
                 "kl_basis_s": round(c["setup_s"]["kl_basis_s"], 1),
                 "strehl": round(c["long_exposure_strehl"], 3),
@@ -509,7 +570,7 @@ def run_benchmarks(
                 )
             )
     if peers:
-        cases += _peer_cases(report)
+        cases += _peer_cases(report, "80" if quick else "80 160")
     result = {
         "machine": machine_info(),
         "quick": quick,
@@ -523,8 +584,6 @@ def run_benchmarks(
 
 def _write_result(out: Path, result: dict, report: Callable[[str], None]) -> None:
     """Write a benchmark result as JSON (atomically: an interrupted write leaves none)."""
-    from soapy_pwfs.cache import atomic_write_text
-
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, json.dumps(result, indent=1, default=str) + "\n")
     report(f"wrote {out}")
@@ -540,17 +599,6 @@ def stream_case(magnitude: float, n_substeps: int = 4, repeats: int = 5) -> dict
     dead-times and bins every photon of ``n_substeps`` sub-steps. Peak memory is the
     peak of Python/NumPy allocations (tracemalloc) during one frame.
     """
-    import tracemalloc
-
-    from soapy_pwfs.build import build_detector, build_optics, photons_for
-    from soapy_pwfs.config import load_config
-    from soapy_pwfs.control.schemes import make_scheme
-    from soapy_pwfs.detectors.mkid import PhotonStream
-    from soapy_pwfs.optics.submodulation import SubModulatedPyramid
-    from soapy_pwfs.sensor import PyramidSensor
-    from soapy_pwfs.stream.builders import FixedExposureBuilder
-    from soapy_pwfs.stream.loop import stream_atmosphere
-    from soapy_pwfs.threads import single_threaded_blas
 
     root = Path(__file__).resolve().parents[1]
     config = load_config(
@@ -573,7 +621,7 @@ def stream_case(magnitude: float, n_substeps: int = 4, repeats: int = 5) -> dict
     state = {"j": 0, "detected": 0}
 
     def frame_mode() -> None:
-        sensor.detect(sensor.photons(atm_frame.next_opd_nm()), rng)
+        sensor.measure(atm_frame.next_opd_nm(), rng)
 
     def stream_mode() -> None:
         frame = None

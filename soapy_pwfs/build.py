@@ -18,7 +18,7 @@ import numpy as np
 
 from soapy_pwfs._version import __version__
 from soapy_pwfs.atmosphere import Atmosphere, Layer
-from soapy_pwfs.cache import DiskCache, hash_inputs
+from soapy_pwfs.cache import DiskCache, WisdomFile, hash_inputs
 from soapy_pwfs.config.dispersion import band_groups, band_pupil_offsets
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.config.validate import band_widths_nm, config_key
@@ -128,7 +128,9 @@ def build_optics(config: SimulationConfig) -> tuple[np.ndarray, PolychromaticPyr
         pupil = circular_pupil(
             geometry.n_phase, config.telescope.central_obstruction, edge=wfs.pupil_edge
         )
-        backend = FFTBackend(precision=num.precision, threads=num.threads, planner=num.fft_planner)
+        backend = FFTBackend(
+            num.precision, num.threads, num.fft_planner, wisdom=WisdomFile.default(num.precision)
+        )
         points = wfs.modulation_points
         if points is not None and len(points) == 1:
             points = points * len(wfs.wavelengths_nm)
@@ -352,7 +354,10 @@ def build(
         config.loop.burn_in_frames,
         # single-threaded like the WFS workers, so no FFTW thread spins between them
         backend=FFTBackend(
-            config.numerics.precision, threads=1, planner=config.numerics.fft_planner
+            config.numerics.precision,
+            threads=1,
+            planner=config.numerics.fft_planner,
+            wisdom=WisdomFile.default(config.numerics.precision),
         ),
     )
     return Components(

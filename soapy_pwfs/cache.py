@@ -1,9 +1,12 @@
-"""All on-disk state in one place: cache directory, checked cache entries, atomic writes.
+"""All on-disk state in one place: cache directory, checked cache entries, FFTW wisdom,
+atomic writes of files and folders, and the writability probe of output paths.
 
 Every file the package writes goes through :func:`atomic_writer`: the bytes go to a
 temporary name beside the target and are renamed over it only when complete, and the
 temporary file is removed on *any* failure (full disk, permission, Ctrl-C), so a
-failure never leaves a partial file or a stray temporary behind.
+failure never leaves a partial file or a stray temporary behind. A folder (a run
+folder) is written the same way: filled under a hidden staging name
+(:func:`staging_folder`) and renamed into place whole (:func:`publish_folder`).
 
 Cache entries (:class:`DiskCache`) are NPZ files that carry, besides their arrays, a
 ``__meta__`` record: the entry's kind and key, the inputs the key was hashed from, and
@@ -11,8 +14,10 @@ a SHA-256 checksum of every array (name, dtype, shape, bytes). An entry that fai
 check (truncated, bit-flipped, all zeros, wrong shape, written for other inputs, or
 without a record) is deleted and recomputed, with one warning line.
 
-FFTW wisdom is kept by :class:`soapy_pwfs.optics.fft.FFTBackend` (``optics`` imports
-nothing above it); it lives in the same directory, :func:`default_cache_dir`.
+FFTW wisdom is made and used by :class:`soapy_pwfs.optics.fft.FFTBackend`, which only
+hands bytes in and out (``optics`` reads no files and imports nothing above it);
+:class:`WisdomFile` keeps those bytes in the cache directory, so that FFTW_MEASURE
+planning is paid once per machine.
 """
 
 from __future__ import annotations
@@ -23,30 +28,41 @@ import io
 import json
 import logging
 import os
+import shutil
 import tempfile
+import threading
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
-from soapy_pwfs.optics.fft import default_cache_dir
-
 __all__ = [
     "DiskCache",
+    "WisdomFile",
     "array_checksum",
     "atomic_write_bytes",
     "atomic_write_text",
     "atomic_writer",
     "default_cache_dir",
     "hash_inputs",
+    "probe_writable",
+    "publish_folder",
+    "remove_dead_staging",
     "remove_stale_temporaries",
+    "staging_folder",
 ]
 
 log = logging.getLogger(__name__)
 
 #: Suffix of every temporary file the package writes (so stale ones can be found).
 TMP_SUFFIX = ".tmp"
+
+
+def default_cache_dir() -> Path:
+    """Directory for cached set-up products (``$SOAPY_PWFS_CACHE`` or ~/.cache/soapy_pwfs)."""
+    env = os.environ.get("SOAPY_PWFS_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "soapy_pwfs"
 
 
 @contextlib.contextmanager
@@ -79,6 +95,80 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 def atomic_write_text(path: Path, text: str) -> None:
     """Write UTF-8 text through a temporary file and an atomic rename."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def probe_writable(folder: Path, suffix: str = TMP_SUFFIX) -> None:
+    """Prove that entries can be created in ``folder`` (creates it and its parents).
+
+    Makes and removes a hidden, uniquely named folder; raises the ``OSError`` of a
+    read-only, full or missing location.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    os.rmdir(tempfile.mkdtemp(prefix=f".probe.{os.getpid()}.", suffix=suffix, dir=folder))
+
+
+@contextlib.contextmanager
+def staging_folder(target: Path, suffix: str = ".partial") -> Iterator[Path]:
+    """A fresh hidden folder beside ``target`` (``.NAME.PID.XXXX.partial``), removed on exit.
+
+    Fill it, then :func:`publish_folder` it onto ``target`` inside the block; whatever
+    happens, no staging folder remains afterwards.
+    """
+    target = Path(target)
+    staging = Path(
+        tempfile.mkdtemp(prefix=f".{target.name}.{os.getpid()}.", suffix=suffix, dir=target.parent)
+    )
+    try:
+        yield staging
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def publish_folder(staging: Path, target: Path) -> None:
+    """Move a complete ``staging`` folder onto ``target``, replacing an old one whole.
+
+    The old folder is first renamed aside (``.NAME.PID.XXXX.old``), so at every moment
+    ``target`` is either the complete old folder, absent for an instant, or the
+    complete new one, never a mix.
+    """
+    staging, target = Path(staging), Path(target)
+    old = None
+    if target.exists():
+        old = Path(
+            tempfile.mkdtemp(
+                prefix=f".{target.name}.{os.getpid()}.", suffix=".old", dir=target.parent
+            )
+        )
+        os.rmdir(old)
+        os.rename(target, old)
+    os.rename(staging, target)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # pragma: no cover - another user's process
+        return True
+    return True
+
+
+def remove_dead_staging(target: Path) -> None:
+    """Delete the staging and old folders beside ``target`` left by killed writers.
+
+    Only folders named by :func:`staging_folder` / :func:`publish_folder` for
+    ``target`` whose writing process no longer runs.
+    """
+    target = Path(target)
+    for path in target.parent.glob(f".{target.name}.*"):
+        parts = path.name[len(target.name) + 2 :].split(".")
+        if path.is_dir() and parts[-1] in ("partial", "old") and parts[0].isdigit():
+            if not _pid_alive(int(parts[0])):
+                shutil.rmtree(path, ignore_errors=True)
 
 
 def remove_stale_temporaries(folder: Path) -> int:
@@ -221,3 +311,47 @@ class DiskCache:
             atomic_write_bytes(path, buffer.getvalue())
         except OSError as exc:  # a full or read-only cache must not stop a simulation
             log.warning("could not write cache file %s: %s", path, exc)
+
+
+class WisdomFile:
+    """FFTW wisdom kept in a file: the ``wisdom`` store of ``optics.fft.FFTBackend``.
+
+    Reading never fails: a missing, unreadable or damaged file is no wisdom (FFTW then
+    plans from scratch). Writing is atomic, and a failure (read-only home, full disk)
+    is logged at debug level, never raised: wisdom only saves planning time.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The wisdom file.
+    """
+
+    # Several backends (one per FFT worker thread) save after each plan.
+    _lock = threading.Lock()
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+
+    @classmethod
+    def default(cls, precision: str) -> WisdomFile:
+        """The wisdom file of ``precision`` in :func:`default_cache_dir`."""
+        return cls(default_cache_dir() / f"fftw_wisdom_{precision}.bin")
+
+    def read(self) -> bytes | None:
+        """The stored wisdom, or None when there is none to read."""
+        try:
+            return self.path.read_bytes()
+        except OSError:
+            return None
+
+    def write(self, data: bytes) -> None:
+        """Replace the stored wisdom (atomically; failures are logged, not raised)."""
+        try:
+            with self._lock:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                atomic_write_bytes(self.path, data)
+        except OSError as exc:
+            log.debug("could not save FFTW wisdom to %s: %s", self.path, exc)
+
+    def __repr__(self) -> str:
+        return f"WisdomFile({str(self.path)!r})"

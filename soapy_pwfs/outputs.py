@@ -12,43 +12,32 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import platform
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
+import aotools
+import numba
 import numpy as np
+import pyfftw
+import scipy
 
 from soapy_pwfs._version import __version__
+from soapy_pwfs.analysis.og_estimator import plot_estimated_gains
 from soapy_pwfs.build import Components
-from soapy_pwfs.cache import atomic_write_text
+from soapy_pwfs.cache import (
+    atomic_write_text,
+    probe_writable,
+    publish_folder,
+    remove_dead_staging,
+    staging_folder,
+)
 from soapy_pwfs.config.loader import dump_config
 from soapy_pwfs.errors import ConfigError, OutputError
-from soapy_pwfs.loop import LoopResult
+from soapy_pwfs.telemetry import LoopResult
 
 #: Files that make a folder a run folder (which a new run may replace).
 RUN_FOLDER_FILES = ("summary.json", "telemetry.npz", "config.yaml")
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # pragma: no cover - another user's process
-        return True
-    return True
-
-
-def _remove_dead_staging(out: Path) -> None:
-    """Delete staging/old folders beside ``out`` left by killed runs."""
-    for path in out.parent.glob(f".{out.name}.*"):
-        parts = path.name[len(out.name) + 2 :].split(".")
-        if path.is_dir() and parts[-1] in ("partial", "old") and parts[0].isdigit():
-            if not _pid_alive(int(parts[0])):
-                shutil.rmtree(path, ignore_errors=True)
 
 
 def check_run_folder(out: Path) -> Path:
@@ -77,31 +66,13 @@ def check_run_folder(out: Path) -> Path:
     if not ancestor.is_dir():
         raise ConfigError("--out", f"{ancestor} is a file, so {out} cannot be created under it")
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        probe = tempfile.mkdtemp(
-            prefix=f".{out.name}.{os.getpid()}.", suffix=".partial", dir=out.parent
-        )
-        os.rmdir(probe)
+        probe_writable(out.parent)
     except OSError as exc:
         raise ConfigError(
             "--out", f"cannot write in {out.parent} ({exc.strerror or exc}); choose another path"
         ) from None
-    _remove_dead_staging(out)
+    remove_dead_staging(out)
     return out
-
-
-def publish_folder(staging: Path, out: Path) -> None:
-    """Move a complete ``staging`` folder onto ``out``, replacing an old ``out`` whole."""
-    old = None
-    if out.exists():
-        old = Path(
-            tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", suffix=".old", dir=out.parent)
-        )
-        os.rmdir(old)
-        os.rename(out, old)
-    os.rename(staging, out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 def _json_safe(value: Any) -> Any:
@@ -121,11 +92,6 @@ def _json_safe(value: Any) -> Any:
 
 def versions() -> dict[str, str]:
     """Versions of the package and the libraries that shape its numbers."""
-    import aotools
-    import numba
-    import pyfftw
-    import scipy
-
     return {
         "soapy_pwfs": __version__,
         "python": platform.python_version(),
@@ -205,20 +171,14 @@ def write_run(
         not there before, and no staging folder remains.
     """
     out_dir = check_run_folder(out_dir)  # never replace a folder that is not a run's
-    staging = Path(
-        tempfile.mkdtemp(
-            prefix=f".{out_dir.name}.{os.getpid()}.", suffix=".partial", dir=out_dir.parent
-        )
-    )
     try:
-        _write_files(staging, components, result, derived, figures)
-        publish_folder(staging, out_dir)
+        with staging_folder(out_dir) as staging:
+            _write_files(staging, components, result, derived, figures)
+            publish_folder(staging, out_dir)
     except OSError as exc:
         raise OutputError(
             f"could not write the run folder {out_dir}: {exc.strerror or exc}"
         ) from exc
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return out_dir
 
 
@@ -250,12 +210,12 @@ def _write_files(
         arrays["estimated_optical_gains"] = result.estimated_optical_gains
     np.savez_compressed(out_dir / "telemetry.npz", **arrays)
     if figures:
+        # matplotlib is imported only when figures are drawn (--no-figures runs,
+        # sweeps and tests do without its import time).
         from soapy_pwfs.analysis.figures import run_figures
 
         run_figures(out_dir, components, result)
         if result.estimated_optical_gains is not None and len(result.estimated_optical_gains):
-            from soapy_pwfs.analysis.og_estimator import plot_estimated_gains
-
             plot_estimated_gains(
                 out_dir / "optical_gains_online.png",
                 result.estimated_optical_gains[-1],

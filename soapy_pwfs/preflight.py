@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from soapy_pwfs.cache import probe_writable
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError
 
@@ -69,6 +70,8 @@ def check_resources(config: SimulationConfig, memory_bytes: int | None = None) -
 
 def expected_detected_photons(config: SimulationConfig) -> np.ndarray:
     """Mean detected photons per frame in each band (flux times quantum efficiency)."""
+    # The CLI imports preflight at start-up (every command checks its paths first);
+    # build pulls in the whole simulation (numba kernels, pyfftw), needed only here.
     from soapy_pwfs.build import photons_for
 
     photons = photons_for(config)
@@ -108,10 +111,7 @@ def check_output_dir(path: Path, option: str = "--out") -> Path:
     if not ancestor.is_dir():
         raise ConfigError(option, f"{ancestor} is a file, so {path} cannot be created")
     try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / f".probe.{os.getpid()}.tmp"
-        probe.write_bytes(b"")
-        probe.unlink()
+        probe_writable(path)
     except OSError as exc:
         raise ConfigError(option, f"cannot write in {path} ({exc.strerror or exc})") from None
     return path

@@ -52,13 +52,14 @@ class ScienceCamera:
         self.burn_in_frames = int(burn_in_frames)
         self._inside = self.pupil > 0
         self._size = self.pupil.shape[0] * self.padding
-        backend = backend if backend is not None else FFTBackend("double", wisdom_file=None)
+        backend = backend if backend is not None else FFTBackend("double")
         # The pupil fills only the first n rows of the padded grid: transforming those
         # rows, then every column, is the 2-D FFT with 40 % fewer 1-D transforms.
         n = self.pupil.shape[0]
         self._field = backend.aligned_zeros((self._size, self._size))
         self._row_fft = backend.plan_on_array(self._field[:n], forward=True, axes=(-1,))
         self._column_fft = backend.plan_on_array(self._field, forward=True, axes=(-2,))
+        self._intensity_buffer = np.empty(self._field.shape, dtype=self._field.real.dtype)
         self.perfect_psf = self.psf(np.zeros(self.pupil.shape))
         self._peak = float(self.perfect_psf.max())
         self.reset()
@@ -66,20 +67,34 @@ class ScienceCamera:
     def reset(self) -> None:
         """Forget recorded frames."""
         self.frames = 0
-        self.long_exposure_sum = np.zeros((self._size, self._size))
+        # Kept in FFT order (zero frequency at [0, 0]); shifted to centred when read.
+        self._long_exposure_fft_order = np.zeros((self._size, self._size))
         self.long_frames = 0
         self.strehl_history: list[float] = []
         self.rms_history: list[float] = []
 
-    def psf(self, opd_nm: np.ndarray) -> np.ndarray:
-        """Unnormalised PSF (intensity), centred."""
+    @property
+    def long_exposure_sum(self) -> np.ndarray:
+        """Sum of the PSFs after burn-in (unnormalised, centred)."""
+        return np.fft.fftshift(self._long_exposure_fft_order)
+
+    def _intensity(self, opd_nm: np.ndarray) -> np.ndarray:
+        """Unnormalised PSF in FFT order, in the FFT's precision (a view reused per call)."""
         n = self.pupil.shape[0]
         field = self._field
-        field[...] = 0
+        field[n:] = 0
+        field[:n, n:] = 0
         field[:n, :n] = self.pupil * np.exp(2j * np.pi * np.asarray(opd_nm) / self.wavelength_nm)
         self._row_fft.execute()
         self._column_fft.execute()
-        return np.fft.fftshift(field.real**2 + field.imag**2).astype(float)
+        out = self._intensity_buffer
+        np.multiply(field.real, field.real, out=out)
+        out += field.imag**2
+        return out
+
+    def psf(self, opd_nm: np.ndarray) -> np.ndarray:
+        """Unnormalised PSF (intensity), centred."""
+        return np.fft.fftshift(self._intensity(opd_nm)).astype(float)
 
     def residual_rms_nm(self, opd_nm: np.ndarray) -> float:
         """Piston-free RMS of the OPD over the pupil, nm."""
@@ -96,12 +111,14 @@ class ScienceCamera:
 
     def record(self, opd_nm: np.ndarray) -> float:
         """Add one residual frame; return its instantaneous Strehl."""
-        image = self.psf(opd_nm)
-        strehl = float(image.max() / self._peak)
+        # The peak and the sum do not depend on where the zero frequency sits: the
+        # centring shift is paid once, when the long exposure is read.
+        image = self._intensity(opd_nm)
+        strehl = float(image.max()) / self._peak
         self.strehl_history.append(strehl)
         self.rms_history.append(self.residual_rms_nm(opd_nm))
         if self.frames >= self.burn_in_frames:
-            self.long_exposure_sum += image
+            self._long_exposure_fft_order += image
             self.long_frames += 1
         self.frames += 1
         return strehl
@@ -110,7 +127,7 @@ class ScienceCamera:
     def long_exposure_psf(self) -> np.ndarray:
         """Mean PSF after burn-in, normalised to the perfect peak (peak = Strehl)."""
         if self.long_frames == 0:
-            return np.zeros_like(self.long_exposure_sum)
+            return np.zeros_like(self._long_exposure_fft_order)
         return self.long_exposure_sum / self.long_frames / self._peak
 
     @property

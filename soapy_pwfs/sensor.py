@@ -14,7 +14,7 @@ import numpy as np
 
 from soapy_pwfs.control.schemes import Scheme
 from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
-from soapy_pwfs.optics.slopes import SlopeComputer, valid_pixel_map
+from soapy_pwfs.optics.slopes import SlopeComputer, quadrant_images, valid_pixel_map
 
 ProgressCallback = Callable[[int, int], None]
 
@@ -120,9 +120,24 @@ class PyramidSensor:
         return values.reshape(*values.shape[:-2], -1)
 
     def measure(
-        self, opd_nm: np.ndarray, rng: np.random.Generator
+        self,
+        opd_nm: np.ndarray,
+        rng: np.random.Generator,
+        after_optics: Callable[[], object] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Detect one frame.
+        """Sense one frame: optics, detector, band scheme and slopes (the loop's one call).
+
+        Parameters
+        ----------
+        opd_nm : numpy.ndarray
+            (n, n) residual OPD on the phase grid, nm.
+        rng : numpy.random.Generator
+            Source of the photon (and read) noise.
+        after_optics : callable, optional
+            Called once the optics are done, before detection. The loop starts its
+            work that does not need the measurement (science image, next turbulence)
+            here: the optics keep every core busy on their own, detection and slopes
+            do not.
 
         Returns
         -------
@@ -131,7 +146,10 @@ class PyramidSensor:
         slopes : numpy.ndarray
             (n_slopes,) slope vector.
         """
-        return self.detect(self.photons(opd_nm), rng)
+        photons = self.photons(opd_nm)
+        if after_optics is not None:
+            after_optics()
+        return self.detect(photons, rng)
 
     def photons(self, opd_nm: np.ndarray) -> np.ndarray:
         """Mean photons per pixel arriving at the detector, (band, y, x) (the optics)."""
@@ -190,8 +208,6 @@ class PyramidSensor:
         ``var(S) = (N_pixel + 4 sigma_ro^2) / <N>^2`` where ``N_pixel`` is the
         four-pupil count at that pixel.
         """
-        from soapy_pwfs.optics.slopes import quadrant_images
-
         reduced = self.scheme.reduce(self.reference_frames)
         quads = quadrant_images(reduced, self.pyramid.geometry)[..., self.valid]
         total = quads.sum(axis=-2)  # (channel, n_valid)

@@ -53,6 +53,7 @@ except ImportError as _exc:  # pragma: no cover - exercised only without soapy
         "(see docs/soapy.md)"
     ) from _exc
 
+from soapy_pwfs.cache import WisdomFile
 from soapy_pwfs.control.schemes import make_scheme
 from soapy_pwfs.detectors.ccd import CCDDetector
 from soapy_pwfs.detectors.mkid import MKIDDetector
@@ -440,6 +441,7 @@ class PolychromaticPyramid(_SoapyWFS):
             precision="single",
             threads=max(int(self.config.fftwThreads or 1), 1),
             planner="estimate" if flag == "FFTW_ESTIMATE" else "measure",
+            wisdom=WisdomFile.default("single"),
         )
         points = s["nb_modulation"]
         if isinstance(points, (list, tuple)) and len(points) == 1:

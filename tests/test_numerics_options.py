@@ -50,7 +50,7 @@ def test_focal_sampling_pads_the_grid_without_moving_the_pupils():
 
 def test_padded_focal_plane_gives_the_same_pupil_images_to_a_few_percent():
     """Padding refines the same continuous model: the slopes move by little."""
-    backend = FFTBackend(precision="double", wisdom_file=None)
+    backend = FFTBackend(precision="double")
     n = 20
     rng = np.random.default_rng(3)
     slopes = []

@@ -16,7 +16,7 @@ D = 8.0
 @pytest.fixture(scope="module")
 def setup():
     geometry = make_geometry(20, 2, 4)
-    backend = FFTBackend("double", wisdom_file=None)
+    backend = FFTBackend("double")
     return geometry, backend
 
 

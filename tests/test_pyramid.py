@@ -29,7 +29,7 @@ def geometry():
 
 @pytest.fixture(scope="module")
 def backend():
-    return FFTBackend(precision="double", wisdom_file=None)
+    return FFTBackend(precision="double")
 
 
 @pytest.fixture(scope="module")
@@ -181,8 +181,8 @@ def test_single_and_double_precision_agree(geometry):
     rng = np.random.default_rng(5)
     n = geometry.n_phase
     opd = 40.0 * rng.standard_normal((n, n))
-    single = Pyramid(1700.0, D, 0.08, geometry, backend=FFTBackend("single", wisdom_file=None))
-    double = Pyramid(1700.0, D, 0.08, geometry, backend=FFTBackend("double", wisdom_file=None))
+    single = Pyramid(1700.0, D, 0.08, geometry, backend=FFTBackend("single"))
+    double = Pyramid(1700.0, D, 0.08, geometry, backend=FFTBackend("double"))
     a, _ = slopes_for(single, opd)
     b, _ = slopes_for(double, opd)
     assert np.linalg.norm(a - b) / np.linalg.norm(b) < 1e-4

@@ -342,31 +342,58 @@ def test_a_run_stopped_during_burn_in_exits_130_with_null_statistics(tmp_path, m
 
 
 def test_a_failed_wisdom_write_leaves_no_temporary(tmp_path, monkeypatch):
-    from pathlib import Path
+    import os
 
+    import soapy_pwfs.cache
+    from soapy_pwfs.cache import WisdomFile
     from soapy_pwfs.optics.fft import HAVE_PYFFTW, FFTBackend
 
     if not HAVE_PYFFTW:
         pytest.skip("no pyfftw")
-    real = Path.write_bytes
+    real_fdopen = os.fdopen
 
-    def full_disk(self, data):
-        real(self, data[:5])
-        raise OSError(28, "No space left on device")
+    class FullDisk:
+        def __init__(self, handle):
+            self.handle = handle
 
-    backend = FFTBackend(threads=1, planner="estimate", wisdom_file=tmp_path / "w.bin")
-    monkeypatch.setattr(Path, "write_bytes", full_disk)
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.handle.close()
+
+        def write(self, data):
+            self.handle.write(data[:5])
+            raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(soapy_pwfs.cache.os, "fdopen", lambda *a: FullDisk(real_fdopen(*a)))
+    backend = FFTBackend(threads=1, planner="estimate", wisdom=WisdomFile(tmp_path / "w.bin"))
     backend.plan((1, 8, 8), forward=True)  # plans, then tries to save the wisdom
     assert list(tmp_path.iterdir()) == []
 
 
+def test_wisdom_round_trips_through_its_file(tmp_path):
+    from soapy_pwfs.cache import WisdomFile
+    from soapy_pwfs.optics import fft
+
+    if not fft.HAVE_PYFFTW:
+        pytest.skip("no pyfftw")
+    store = WisdomFile(tmp_path / "w.bin")
+    fft.FFTBackend(threads=1, planner="estimate", wisdom=store).plan((1, 12, 12), forward=True)
+    saved = store.read()
+    assert saved == fft.export_wisdom() and b"(fftw" in saved
+    assert fft.import_wisdom(saved)
+
+
 def test_damaged_wisdom_is_ignored(tmp_path):
-    from soapy_pwfs.optics.fft import HAVE_PYFFTW, FFTBackend
+    from soapy_pwfs.cache import WisdomFile
+    from soapy_pwfs.optics.fft import HAVE_PYFFTW, FFTBackend, import_wisdom
 
     if not HAVE_PYFFTW:
         pytest.skip("no pyfftw")
     (tmp_path / "w.bin").write_bytes(b"\x80\x04garbage")
-    backend = FFTBackend(threads=1, planner="estimate", wisdom_file=tmp_path / "w.bin")
+    assert not import_wisdom(b"\x80\x04garbage")
+    backend = FFTBackend(threads=1, planner="estimate", wisdom=WisdomFile(tmp_path / "w.bin"))
     plan = backend.plan((1, 8, 8), forward=True)
     plan.buffer[...] = 1
     plan.execute()

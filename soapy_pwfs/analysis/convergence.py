@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from soapy_pwfs.cache import WisdomFile
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.geometry import circular_pupil, make_geometry
 from soapy_pwfs.optics.pyramid import Pyramid, modulation_radius_lambda_over_d
@@ -151,7 +152,7 @@ def sensitivity_and_tilt(
     binary = circular_pupil(n, o["central_obstruction"])
     radius = modulation_radius_lambda_over_d(modulation_arcsec, wavelength_nm, o["diameter_m"])
     points = modulation_points_for_spacing(radius, numerics.point_spacing_lambda_over_d)
-    backend = FFTBackend(precision=numerics.precision, threads=threads)
+    backend = FFTBackend(numerics.precision, threads, wisdom=WisdomFile.default(numerics.precision))
     pyramid = Pyramid(
         wavelength_nm,
         o["diameter_m"],

@@ -2,20 +2,20 @@
 
 Plans are made once per (shape, direction) and kept; they transform their own aligned
 buffer in place and are *unnormalised* in both directions (the pyramid model divides
-by the known constant once). Wisdom is stored on disk so that FFTW_MEASURE planning is
-paid once per machine.
+by the known constant once). FFTW wisdom goes in and out as bytes through a
+:class:`WisdomStore` given by the caller (``soapy_pwfs.cache.WisdomFile`` keeps it on
+disk so that FFTW_MEASURE planning is paid once per machine); this module reads and
+writes no files.
 """
 
 from __future__ import annotations
 
 import logging
 import os
-import pickle
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 
@@ -36,12 +36,34 @@ log = logging.getLogger(__name__)
 Precision = Literal["single", "double"]
 _PLANNER_FLAGS = {"estimate": "FFTW_ESTIMATE", "measure": "FFTW_MEASURE", "patient": "FFTW_PATIENT"}
 _wisdom_lock = threading.Lock()
+#: Separates FFTW's three wisdom strings (double, single, long double) in the bytes
+#: handed to a store; FFTW wisdom is printable text, so it never holds a NUL.
+_WISDOM_SEPARATOR = b"\0"
 
 
-def default_cache_dir() -> Path:
-    """Directory for cached set-up products (``$SOAPY_PWFS_CACHE`` or ~/.cache/soapy_pwfs)."""
-    env = os.environ.get("SOAPY_PWFS_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "soapy_pwfs"
+class WisdomStore(Protocol):
+    """Where FFTW wisdom bytes live between processes (e.g. ``soapy_pwfs.cache.WisdomFile``)."""
+
+    def read(self) -> bytes | None:
+        """The stored wisdom, or None."""
+
+    def write(self, data: bytes) -> None:
+        """Replace the stored wisdom (must not raise on a failed write)."""
+
+
+def export_wisdom() -> bytes:
+    """This process's FFTW wisdom (all precisions) as bytes."""
+    return _WISDOM_SEPARATOR.join(pyfftw.export_wisdom())
+
+
+def import_wisdom(data: bytes) -> bool:
+    """Merge wisdom bytes of :func:`export_wisdom` into this process; False if not wisdom."""
+    parts = tuple(data.split(_WISDOM_SEPARATOR))
+    if len(parts) != 3 or not all(p == b"" or p.startswith(b"(fftw") for p in parts):
+        return False
+    with _wisdom_lock:
+        pyfftw.import_wisdom(parts)
+    return True
 
 
 def default_threads() -> int:
@@ -74,16 +96,16 @@ class FFTBackend:
         FFTW planning effort; "measure" by default (PATIENT costs minutes per shape).
     use_pyfftw : bool
         False forces the scipy.fft fallback.
-    wisdom_file : pathlib.Path, optional
-        Where FFTW wisdom is loaded from and saved to; default in the cache directory.
-        ``None`` after construction disables wisdom persistence.
+    wisdom : WisdomStore, optional
+        Where FFTW wisdom is read from (once, here) and written to (after each new
+        plan); None keeps wisdom in this process only.
     """
 
     precision: Precision = "single"
     threads: int | None = None
     planner: str = "measure"
     use_pyfftw: bool = True
-    wisdom_file: Path | None = field(default=None)
+    wisdom: WisdomStore | None = None
     _plans: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -101,8 +123,6 @@ class FFTBackend:
             raise ParameterError("threads", f"must be >= 1 (got {self.threads})")
         self.threads = int(self.threads)
         self.use_pyfftw = bool(self.use_pyfftw and HAVE_PYFFTW)
-        if self.use_pyfftw and self.wisdom_file is None:
-            self.wisdom_file = default_cache_dir() / f"fftw_wisdom_{self.precision}.bin"
         if self.use_pyfftw:
             self._load_wisdom()
 
@@ -200,27 +220,12 @@ class FFTBackend:
         return InPlaceFFT(buffer, execute)
 
     def _load_wisdom(self) -> None:
-        path = self.wisdom_file
-        if path is None or not path.exists():
-            return
-        try:
-            with _wisdom_lock:
-                pyfftw.import_wisdom(pickle.loads(path.read_bytes()))
-        except Exception as exc:
-            log.debug("ignoring FFTW wisdom %s: %s", path, exc)
+        data = self.wisdom.read() if self.wisdom is not None else None
+        if data and not import_wisdom(data):
+            log.debug("ignoring damaged FFTW wisdom from %r", self.wisdom)
 
     def _save_wisdom(self) -> None:
-        path = self.wisdom_file
-        if path is None:
-            return
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
+        if self.wisdom is not None:
             with _wisdom_lock:
-                tmp.write_bytes(pickle.dumps(pyfftw.export_wisdom()))
-            tmp.replace(path)
-        except OSError as exc:  # a read-only home must not stop a simulation
-            log.debug("could not save FFTW wisdom to %s: %s", path, exc)
-        finally:
-            if tmp.exists():  # a failed write (full disk) leaves no temporary behind
-                tmp.unlink(missing_ok=True)
+                data = export_wisdom()
+            self.wisdom.write(data)

@@ -389,7 +389,7 @@ class PyramidPropagator:
         if self._worker_backends is None:
             b = self.backend
             self._worker_backends = [
-                FFTBackend(b.precision, 1, b.planner, b.use_pyfftw, b.wisdom_file)
+                FFTBackend(b.precision, 1, b.planner, b.use_pyfftw, b.wisdom)
                 for _ in range(b.threads)
             ]
         return self._worker_backends

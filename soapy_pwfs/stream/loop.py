@@ -36,6 +36,7 @@ from soapy_pwfs.detectors.mkid import PhotonStream
 from soapy_pwfs.optics.submodulation import SubModulatedPyramid
 from soapy_pwfs.stream.builders import make_frame_builder
 from soapy_pwfs.stream.photon_table import PhotonTableWriter
+from soapy_pwfs.telemetry import LoopResult
 
 
 def stream_atmosphere(config: SimulationConfig, n_phase: int, step_s: float) -> Atmosphere:
@@ -58,12 +59,10 @@ def stream_atmosphere(config: SimulationConfig, n_phase: int, step_s: float) -> 
 
 
 def run_stream(components, config: SimulationConfig, frames, seed, on_frame):
-    """Run the photon-stream loop; returns a :class:`~soapy_pwfs.loop.LoopResult`.
+    """Run the photon-stream loop; returns a :class:`~soapy_pwfs.telemetry.LoopResult`.
 
     ``frames`` counts modulation cycles (default ``loop.frames``).
     """
-    from soapy_pwfs.loop import LoopResult
-
     c = components
     fb = config.frame_builder
     n_cycles = int(frames if frames is not None else config.loop.frames)
@@ -183,25 +182,3 @@ def run_stream(components, config: SimulationConfig, frames, seed, on_frame):
             "photons_lost_dead_time": stream.photons_lost_dead_time,
         },
     )
-
-
-def stream_summary(telemetry: dict) -> dict:
-    """Scalars of the stream telemetry for summary.json."""
-    start, end = telemetry["frame_t_start_s"], telemetry["frame_t_end_s"]
-    applied = telemetry["frame_dm_applied_s"]
-    simulated = float(telemetry["simulated_s"])
-    ok = np.isfinite(applied)
-    arrived = max(int(telemetry["photons_arrived"]), 1)
-    return {
-        "frame_builder": telemetry["frame_builder"],
-        "n_substeps": int(telemetry["n_substeps"]),
-        "frames_built": int(end.size),
-        "frames_superseded": int(telemetry["frame_superseded"].sum()),
-        "mean_frame_rate_hz": end.size / simulated if simulated > 0 else math.nan,
-        "mean_frame_duration_s": float(np.mean(end - start)) if end.size else math.nan,
-        "mean_photons_per_frame": (
-            float(np.mean(telemetry["frame_photons"])) if end.size else math.nan
-        ),
-        "mean_dm_latency_s": float(np.mean(applied[ok] - end[ok])) if ok.any() else math.nan,
-        "dead_time_loss_fraction": telemetry["photons_lost_dead_time"] / arrived,
-    }

@@ -39,6 +39,13 @@ __all__ = ["FrameCallback", "LoopResult", "Simulation"]
 
 FrameCallback = Callable[[int, int, float], None]
 
+#: Frames whose residuals are projected on the modes together, for the true-mode
+#: telemetry: one pass over the (modes x pixels) matrix per block instead of one per
+#: frame, its largest cost. Above 1, the matrix-matrix product rounds in another order
+#: than frame-by-frame products (float32 last bits of ``true_modes_nm``, never fed
+#: back into the loop); 1 projects each frame alone.
+TRUE_MODE_BLOCK_FRAMES = 1
+
 
 class Simulation:
     """A closed-loop AO simulation built from a configuration.
@@ -65,6 +72,13 @@ class Simulation:
             with single_threaded_blas():
                 components = build(config, progress=progress, cache_dir=cache_dir)
         self.components = components
+        self._band_matrices: list[tuple[slice, np.ndarray]] | None = None
+
+    def band_matrices(self) -> list[tuple[slice, np.ndarray]]:
+        """Each band's own pseudo-inverse (:func:`band_control_matrices`), made once."""
+        if self._band_matrices is None:
+            self._band_matrices = band_control_matrices(self.components)
+        return self._band_matrices
 
     def run(
         self,
@@ -107,7 +121,9 @@ class Simulation:
         ctl = cfg.control
         integrator = Integrator(c.dm.n_modes, ctl.gain, ctl.delay_frames, ctl.leak)
         reconstruction = _Reconstruction(c, integrator)
-        telemetry = _ModalTelemetry(c, n_frames, cfg.output.save_modal_telemetry, reconstruction)
+        keep_modes = cfg.output.save_modal_telemetry
+        bands = self.band_matrices() if keep_modes else []
+        telemetry = _ModalTelemetry(c, n_frames, keep_modes, bands, reconstruction)
         side = _SideWork(c, telemetry)
         c.science.reset()
         snapshots: dict[int, np.ndarray] = {}
@@ -187,15 +203,21 @@ class _ModalTelemetry:
         components: Components,
         n_frames: int,
         keep_modes: bool,
+        band_matrices: list[tuple[slice, np.ndarray]],
         reconstruction: _Reconstruction,
     ) -> None:
         n_modes = components.dm.n_modes
         self.keep_modes = keep_modes
         self.true_modes = np.zeros((n_frames, n_modes), np.float32) if keep_modes else None
+        self.truth = (
+            _BlockProjection(components.dm, self.true_modes, TRUE_MODE_BLOCK_FRAMES)
+            if keep_modes
+            else None
+        )
         self.measured = np.zeros((n_frames, n_modes), np.float32) if keep_modes else None
         # Per-band reconstructions give per-wavelength optical gains; only when the
         # scheme keeps the bands apart.
-        self.band_matrices = band_control_matrices(components) if keep_modes else []
+        self.band_matrices = band_matrices
         self.band_measured = (
             np.zeros((n_frames, len(self.band_matrices), n_modes), np.float32)
             if self.band_matrices
@@ -235,13 +257,48 @@ class _ModalTelemetry:
         }
 
 
+class _BlockProjection:
+    """True modes of the residuals, projected in blocks of frames into ``out`` rows."""
+
+    def __init__(self, dm, out: np.ndarray, block_frames: int) -> None:
+        self.dm = dm
+        self.out = out
+        n = dm.pupil.shape[0]
+        self.block_frames = max(1, int(block_frames))
+        # float32, as ModalDM.project reads its input
+        self._stack = (
+            np.empty((self.block_frames, n, n), np.float32) if self.block_frames > 1 else None
+        )
+        self._first = 0
+        self._count = 0
+
+    def add(self, k: int, residual: np.ndarray) -> None:
+        """Queue frame ``k``'s residual (frames arrive in order)."""
+        if self._stack is None:
+            self.out[k] = self.dm.project(residual)
+            return
+        if self._count == 0:
+            self._first = k
+        self._stack[self._count] = residual
+        self._count += 1
+        if self._count == len(self._stack):
+            self.flush()
+
+    def flush(self) -> None:
+        """Project the queued residuals."""
+        if self._count:
+            rows = slice(self._first, self._first + self._count)
+            self.out[rows] = self.dm.project(self._stack[: self._count])
+            self._count = 0
+
+
 class _SideWork:
     """A frame's work that does not need its measurement, on two threads beside the loop.
 
     One thread records the science image (the longest item); the other advances the
-    atmosphere first (the next frame waits for it), then projects the residual on the
-    modes and runs the per-band reconstructions for the telemetry. Each object is only
-    ever touched from one thread, in frame order.
+    atmosphere first (the next frame waits for it), then queues the residual for the
+    true-mode projection and runs the per-band reconstructions for the telemetry. Each
+    object is only ever touched from one thread, in frame order.
     """
 
     def __init__(self, components: Components, telemetry: _ModalTelemetry) -> None:
@@ -251,7 +308,6 @@ class _SideWork:
         self._other_thread = ThreadPoolExecutor(max_workers=1)
         self._strehl: Future | None = None
         self._turbulence: Future | None = None
-        self._truth: Future | None = None
         self._telemetry: list[Future] = []
 
     def start(self, k: int, residual: np.ndarray, advance_atmosphere: bool) -> None:
@@ -263,29 +319,40 @@ class _SideWork:
             if advance_atmosphere
             else None
         )
-        self._truth = (
-            self._other_thread.submit(c.dm.project, residual) if self.telemetry.keep_modes else None
-        )
+        if self.telemetry.truth is not None:
+            self.submit_telemetry(self.telemetry.truth.add, k, residual)
 
     def submit_telemetry(self, func: Callable, *args) -> None:
-        """Run ``func(*args)`` after this frame's other side work."""
+        """Run ``func(*args)`` after this frame's other side work.
+
+        Nothing waits for telemetry before the end of the run (its inputs are never
+        modified after submission): its errors surface at the next :meth:`finish`.
+        """
         self._telemetry.append(self._other_thread.submit(func, *args))
 
     def finish(self, k: int) -> tuple[float, np.ndarray | None]:
-        """Wait for frame ``k``'s side work; return its Strehl and the next turbulence."""
+        """Wait for frame ``k``'s science image and the next turbulence; return them."""
         strehl = self._strehl.result()
-        if self._truth is not None:
-            self.telemetry.true_modes[k] = self._truth.result()
-        for done in self._telemetry:
-            done.result()
-        self._telemetry.clear()
         turbulence = self._turbulence.result() if self._turbulence is not None else None
+        self._check_telemetry()
         return strehl, turbulence
+
+    def _check_telemetry(self, wait: bool = False) -> None:
+        pending = []
+        for future in self._telemetry:
+            if wait or future.done():
+                future.result()  # raises the telemetry's error, if any
+            else:
+                pending.append(future)
+        self._telemetry = pending
 
     def shutdown(self) -> None:
         """Let submitted work finish (an interrupted frame's, too) and stop the threads."""
+        if self.telemetry.truth is not None:
+            self.submit_telemetry(self.telemetry.truth.flush)
         self._science_thread.shutdown(wait=True)
         self._other_thread.shutdown(wait=True)
+        self._check_telemetry(wait=True)
 
 
 def _next_turbulence(atmosphere) -> np.ndarray:

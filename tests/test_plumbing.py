@@ -9,6 +9,7 @@ import pathlib
 import numpy as np
 import pytest
 
+import soapy_pwfs.loop
 from soapy_pwfs import cache
 from soapy_pwfs.config.loader import config_from_dict
 from soapy_pwfs.loop import Simulation
@@ -138,8 +139,14 @@ def _serial_loop(c, cfg, n_frames, seed):
     return np.array(truth, np.float32), np.array(measured, np.float32), np.array(per_band)
 
 
-def test_the_threaded_loop_is_bit_identical_to_a_serial_loop(tmp_path):
-    """Side threads (science, atmosphere, telemetry) change when work runs, not what."""
+@pytest.mark.parametrize("block", [1, 5])
+def test_the_threaded_loop_is_bit_identical_to_a_serial_loop(tmp_path, monkeypatch, block):
+    """Side threads (science, atmosphere, telemetry) change when work runs, not what.
+
+    The one exception is the true-mode telemetry projected in blocks of frames (5: 12
+    frames cross two blocks and end in a partial one): float32 rounding only.
+    """
+    monkeypatch.setattr(soapy_pwfs.loop, "TRUE_MODE_BLOCK_FRAMES", block)
     raw = small(
         wfs={"wavelengths_nm": [700.0, 1700.0], "bandwidths_nm": [70.0, 170.0]},
         control={"scheme": "combined"},
@@ -153,7 +160,10 @@ def test_the_threaded_loop_is_bit_identical_to_a_serial_loop(tmp_path):
     assert np.array_equal(threaded.strehl, science.strehl_history)
     assert np.array_equal(threaded.residual_rms_nm, science.rms_history)
     assert np.array_equal(threaded.long_exposure_psf, science.long_exposure_psf)
-    assert np.array_equal(threaded.true_modes_nm, truth)
+    if block == 1:
+        assert np.array_equal(threaded.true_modes_nm, truth)
+    scale = np.abs(truth).max()
+    assert scale > 0 and np.abs(threaded.true_modes_nm - truth).max() <= 1e-5 * scale
     assert np.array_equal(threaded.measured_modes_nm, measured)
     assert threaded.band_measured_modes_nm.shape == (12, 2, 40)
     assert np.array_equal(threaded.band_measured_modes_nm, per_band)

@@ -464,7 +464,9 @@ def summarise(cases: list[dict]) -> dict:
             name = c.get("label") or "+".join(f"{w:g}" for w in c["bands_nm"])
             summary["closed_loop_" + name] = {
                 "seconds_per_frame": round(c["seconds_per_frame"], 4),
-                "loop_over_wfs_frame": round(c["loop_over_wfs"], 3),
+                "loop_over_wfs_frame": (
+                    round(c["loop_over_wfs"], 3) if "loop_over_wfs" in c else None
+                ),
                 "interaction_matrix_s": round(c["setup_s"]["interaction_matrix_s"], 1),
                 "kl_basis_s": round(c["setup_s"]["kl_basis_s"], 1),
                 "strehl": round(c["long_exposure_strehl"], 3),

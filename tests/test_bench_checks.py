@@ -87,3 +87,36 @@ def test_repeat_ms_uses_the_clock_it_is_given():
     times = bench.repeat_ms(lambda: calls.append(1), 2, clock=lambda: next(ticks))
     assert len(calls) == 3  # one warm-up
     assert [round(t, 9) for t in times] == [2.0, 5.0]
+
+
+def test_the_summary_reports_loop_overhead_and_oopao_at_160_px():
+    wfs_160 = {
+        "case": "wfs",
+        "phase_px": 160,
+        "bands_nm": [500.0, 1700.0],
+        "points": [40, 12],
+        "wfs_frame_ms": 30.0,
+        "ratio_to_floor": 1.1,
+        "ms_per_point": 0.6,
+        "fft_size": 352,
+        "peak_rss_mib": 400.0,
+        "unreliable": None,
+    }
+    oopao = [
+        {"case": "peer", "code": "OOPAO", "points_choice": "default", "phase_px": px, **t}
+        for px, t in ((80, {"t_prop_ms": 50.0}), (160, {"t_prop_ms": 200.0}))
+        for _ in range(2)
+    ]
+    loop = {
+        "case": "loop",
+        "label": "combined_160px",
+        "bands_nm": [500.0, 1700.0],
+        "seconds_per_frame": 0.036,
+        "loop_over_wfs": 1.2,
+        "setup_s": {"interaction_matrix_s": 60.0, "kl_basis_s": 3.0},
+        "long_exposure_strehl": 0.8,
+    }
+    summary = bench.summarise([wfs_160, *oopao, loop])
+    # both OOPAO bands at 160 px (2 x 200 ms) against our two-band frame (30 ms)
+    assert summary["speedup_vs_oopao_both_bands_160px"] == round(400.0 / 30.0, 2)
+    assert summary["closed_loop_combined_160px"]["loop_over_wfs_frame"] == 1.2

@@ -44,7 +44,7 @@ FrameCallback = Callable[[int, int, float], None]
 #: frame, its largest cost. Above 1, the matrix-matrix product rounds in another order
 #: than frame-by-frame products (float32 last bits of ``true_modes_nm``, never fed
 #: back into the loop); 1 projects each frame alone.
-TRUE_MODE_BLOCK_FRAMES = 1
+TRUE_MODE_BLOCK_FRAMES = 32
 
 
 class Simulation:

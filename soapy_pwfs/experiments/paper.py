@@ -307,7 +307,7 @@ def closed_loop_states(sim, frames: int, keep: Callable[[int], bool]):
     with single_threaded_blas():
         for k in range(frames):
             residual = c.atmosphere.opd_nm() - c.dm.opd_nm(commands)
-            _, slopes = c.sensor.detect(c.sensor.photons(residual), rng)
+            _, slopes = c.sensor.measure(residual, rng)
             estimate = cm @ slopes
             if keep(k):
                 yield k, residual, c.dm.project(residual), estimate, slopes

@@ -66,17 +66,18 @@ def default_cache_dir() -> Path:
 
 
 @contextlib.contextmanager
-def atomic_writer(path: Path, mode: str = "wb") -> Iterator[IO[Any]]:
+def atomic_writer(path: Path, mode: str = "wb", **open_kwargs: Any) -> Iterator[IO[Any]]:
     """Open a temporary file beside ``path``; rename it onto ``path`` on success.
 
     On any exception (including KeyboardInterrupt) the temporary file is removed and
     the exception propagates; ``path`` is either its old self or the complete new file.
+    ``open_kwargs`` go to :func:`open` (e.g. ``newline=""`` for the csv module).
     """
     path = Path(path)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=path.parent)
     tmp = Path(tmp_name)
     try:
-        with os.fdopen(fd, mode) as handle:
+        with os.fdopen(fd, mode, **open_kwargs) as handle:
             yield handle
             handle.flush()
         os.replace(tmp, path)

@@ -183,3 +183,19 @@ def test_the_long_exposure_is_the_mean_of_the_centred_psfs():
     assert np.array_equal(camera.long_exposure_sum, total)
     peak = np.unravel_index(np.argmax(camera.long_exposure_psf), total.shape)
     assert abs(peak[0] - total.shape[0] // 2) <= 2 and abs(peak[1] - total.shape[1] // 2) <= 2
+
+
+def test_a_figure_that_fails_to_save_leaves_no_file(tmp_path):
+    import matplotlib.pyplot as plt
+
+    from soapy_pwfs.analysis.figures import _save
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1])
+    _save(fig, tmp_path / "ok.png")
+    assert (tmp_path / "ok.png").read_bytes()[:4] == b"\x89PNG"
+    fig, ax = plt.subplots()
+    ax.set_title("$\\frac{$")  # mathtext that cannot be parsed: savefig raises
+    with pytest.raises(ValueError):
+        _save(fig, tmp_path / "bad.png")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.png"]

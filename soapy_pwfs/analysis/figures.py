@@ -10,15 +10,17 @@ matplotlib.use("Agg")  # figures are files; never open a window
 import matplotlib.pyplot as plt
 import numpy as np
 
+from soapy_pwfs.cache import atomic_writer
+
 
 def _save(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp.png")
+    path = Path(path)
     try:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
-        tmp.replace(path)
+        with atomic_writer(path) as handle:  # a failed write leaves no temporary behind
+            kind = path.suffix.lstrip(".") or "png"
+            fig.savefig(handle, format=kind, dpi=110, bbox_inches="tight")
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)  # a failed write leaves no temporary behind
 
 
 def run_figures(out_dir: Path, components, result) -> list[Path]:

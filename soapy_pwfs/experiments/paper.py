@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from soapy_pwfs.cache import atomic_writer
 from soapy_pwfs.config.loader import apply_override, config_from_dict
 from soapy_pwfs.errors import ConfigError
 
@@ -162,12 +163,10 @@ def sweep_variants(fig: PaperFigure) -> dict[str, dict[str, Any]]:
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
     keys = list(dict.fromkeys(k for r in rows for k in r))
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="") as handle:
+    with atomic_writer(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=keys)
         writer.writeheader()
         writer.writerows(rows)
-    tmp.replace(path)
 
 
 def sweep_table(rows: list[dict]) -> list[dict]:

@@ -32,7 +32,12 @@ from typing import Any
 import yaml
 
 from soapy_pwfs._version import __version__
-from soapy_pwfs.cache import atomic_write_text, hash_inputs, remove_stale_temporaries
+from soapy_pwfs.cache import (
+    atomic_write_text,
+    atomic_writer,
+    hash_inputs,
+    remove_stale_temporaries,
+)
 from soapy_pwfs.config.loader import (
     apply_override,
     config_from_dict,
@@ -213,8 +218,7 @@ def _write_tables(out_dir: Path, rows: list[dict]) -> None:
     keys = [k for k in rows[0] if k not in skip]
     for row in rows[1:]:
         keys += [k for k in row if k not in keys and k not in skip]
-    tmp = out_dir / ".results.csv.tmp"
-    with open(tmp, "w", newline="") as handle:
+    with atomic_writer(out_dir / "results.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=[*keys, "photons_per_frame"])
         writer.writeheader()
         for row in rows:
@@ -224,14 +228,12 @@ def _write_tables(out_dir: Path, rows: list[dict]) -> None:
                     "photons_per_frame": ";".join(f"{p:.6g}" for p in row["photons_per_frame"]),
                 }
             )
-    tmp.replace(out_dir / "results.csv")
 
     label_keys = [k for k in keys if k not in RESULT_KEYS]
     groups: dict[tuple, list[dict]] = {}
     for row in rows:
         groups.setdefault(tuple(str(row.get(k, "")) for k in label_keys), []).append(row)
-    tmp = out_dir / ".results_mean.csv.tmp"
-    with open(tmp, "w", newline="") as handle:
+    with atomic_writer(out_dir / "results_mean.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow([*label_keys, *MEAN_COLUMNS])
         for labels, members in sorted(groups.items()):
@@ -251,7 +253,6 @@ def _write_tables(out_dir: Path, rows: list[dict]) -> None:
                     f"{np.mean([m['seconds_per_frame'] for m in members]):.5f}",
                 ]
             )
-    tmp.replace(out_dir / "results_mean.csv")
 
 
 def _finished(out_dir: Path, report: Report | None = None) -> dict[str, dict]:

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from soapy_pwfs.cache import atomic_writer
 from soapy_pwfs.config.loader import apply_override, config_from_dict
 from soapy_pwfs.errors import ConfigError
 
@@ -162,12 +163,10 @@ def sweep_variants(fig: PaperFigure) -> dict[str, dict[str, Any]]:
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
     keys = list(dict.fromkeys(k for r in rows for k in r))
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="") as handle:
+    with atomic_writer(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=keys)
         writer.writeheader()
         writer.writerows(rows)
-    tmp.replace(path)
 
 
 def sweep_table(rows: list[dict]) -> list[dict]:
@@ -307,7 +306,7 @@ def closed_loop_states(sim, frames: int, keep: Callable[[int], bool]):
     with single_threaded_blas():
         for k in range(frames):
             residual = c.atmosphere.opd_nm() - c.dm.opd_nm(commands)
-            _, slopes = c.sensor.detect(c.sensor.photons(residual), rng)
+            _, slopes = c.sensor.measure(residual, rng)
             estimate = cm @ slopes
             if keep(k):
                 yield k, residual, c.dm.project(residual), estimate, slopes

@@ -10,12 +10,19 @@ point is described by two vectors of length M instead of an M x M array.
 
 numba is already a dependency of aotools; the NumPy versions are the reference for
 tests and the seam for other array back ends (CuPy takes the NumPy code unchanged).
+Every propagation method takes all its loops from one :class:`KernelSet`, so
+``kernels="numpy"`` runs no compiled code on any path.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numba
 import numpy as np
+
+from soapy_pwfs.errors import ParameterError
 
 
 @numba.njit(cache=True, fastmath=True, nogil=True)
@@ -149,7 +156,72 @@ def accumulate_intensity_numpy(pupil_fields, item_field, count, intensity):
     np.add.at(intensity, item_field[:count], power)
 
 
-KERNELS = {
-    "numba": (fill_masked_fields, accumulate_intensity),
-    "numpy": (fill_masked_fields_numpy, accumulate_intensity_numpy),
+def fill_column_masked_numpy(rows, item_source, item_point, mask_y, out, count):
+    """NumPy twin of :func:`fill_column_masked`."""
+    sel = slice(0, count)
+    np.multiply(rows[item_source[sel]], mask_y[item_point[sel]][:, :, None], out=out[sel])
+
+
+def accumulate_binned_intensity_numpy(pupil_fields, item_field, count, intensity, factor):
+    """NumPy twin of :func:`accumulate_binned_intensity`."""
+    z = pupil_fields[:count]
+    power = z.real**2 + z.imag**2
+    n, ny, nx = power.shape
+    binned = power.reshape(n, ny // factor, factor, nx // factor, factor).sum(axis=(2, 4))
+    np.add.at(intensity, item_field[:count], binned)
+
+
+def write_pupil_field_numpy(out, row0, col0, amplitude, opd_nm, phase_per_nm):
+    """NumPy twin of :func:`write_pupil_field`."""
+    ny, nx = opd_nm.shape
+    phase = phase_per_nm * opd_nm
+    out[row0 : row0 + ny, col0 : col0 + nx] = amplitude * (np.cos(phase) + 1j * np.sin(phase))
+
+
+@dataclass(frozen=True)
+class KernelSet:
+    """The loops of one implementation; every propagation method takes its loops here.
+
+    Attributes
+    ----------
+    fill_masked_fields, accumulate_intensity, fill_column_masked,
+    accumulate_binned_intensity, write_pupil_field : callable
+        With the signatures of the numba functions of the same names.
+    """
+
+    fill_masked_fields: Callable[..., None]
+    accumulate_intensity: Callable[..., None]
+    fill_column_masked: Callable[..., None]
+    accumulate_binned_intensity: Callable[..., None]
+    write_pupil_field: Callable[..., None]
+
+
+KERNELS: dict[str, KernelSet] = {
+    "numba": KernelSet(
+        fill_masked_fields,
+        accumulate_intensity,
+        fill_column_masked,
+        accumulate_binned_intensity,
+        write_pupil_field,
+    ),
+    "numpy": KernelSet(
+        fill_masked_fields_numpy,
+        accumulate_intensity_numpy,
+        fill_column_masked_numpy,
+        accumulate_binned_intensity_numpy,
+        write_pupil_field_numpy,
+    ),
 }
+
+
+def kernel_set(name: str) -> KernelSet:
+    """The loops named ``name`` ("numba" or "numpy").
+
+    Raises
+    ------
+    ParameterError
+        Naming ``kernels`` for any other name.
+    """
+    if name not in KERNELS:
+        raise ParameterError("kernels", f"must be one of {sorted(KERNELS)} (got {name!r})")
+    return KERNELS[name]

@@ -1,10 +1,10 @@
-"""Polychromatic pyramid: one monochromatic pyramid per band behind a single prism.
+"""Polychromatic pyramid: several bands behind a single prism, one propagator.
 
 A real tip-tilt modulator gives one angle on sky, so the modulation is shared in arcsec
-and its radius in lambda/D scales as 1/lambda. Every band shares the phase grid, the
-pupil and the detector geometry: the pupil images coincide on the detector (the prism
-here is achromatic; chromatic pupil dispersion is a separate model). The bands are
-propagated together through one batched FFT plan.
+and its radius in lambda/D scales as 1/lambda (:func:`~soapy_pwfs.optics.bands.band_modulations`).
+Every band shares the phase grid, the pupil and the detector geometry: the pupil images
+coincide on the detector (the prism here is achromatic; chromatic pupil dispersion is a
+separate model). The bands are propagated together through one batched FFT plan.
 """
 
 from __future__ import annotations
@@ -15,9 +15,49 @@ from collections.abc import Sequence
 import numpy as np
 
 from soapy_pwfs.errors import ParameterError
+from soapy_pwfs.optics.bands import BandModulation, band_modulations
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.geometry import PyramidGeometry, circular_pupil
-from soapy_pwfs.optics.pyramid import DEFAULT_CHUNK_BYTES, Method, Pyramid, PyramidPropagator
+from soapy_pwfs.optics.pyramid import DEFAULT_CHUNK_BYTES, Method, PyramidPropagator
+
+
+class PyramidBand:
+    """One band of a :class:`PolychromaticPyramid`: its numbers and its PSF, no
+    propagator of its own.
+
+    Parameters
+    ----------
+    modulation : BandModulation
+        Wavelength, modulation radius and points of the band.
+    propagator : PyramidPropagator
+        The sensor's shared propagator.
+    index : int
+        Position of the band in the propagator.
+    """
+
+    def __init__(self, modulation: BandModulation, propagator: PyramidPropagator, index: int):
+        self.modulation = modulation
+        self.propagator = propagator
+        self.index = int(index)
+
+    @property
+    def wavelength_nm(self) -> float:
+        """Band centre, nm."""
+        return self.modulation.wavelength_nm
+
+    @property
+    def modulation_lambda_over_d(self) -> float:
+        """Modulation radius, lambda/D at this band."""
+        return self.modulation.modulation_lambda_over_d
+
+    @property
+    def n_modulation_points(self) -> int:
+        """Points on the modulation circle."""
+        return self.modulation.n_modulation_points
+
+    def focal_intensity(self, opd_nm: np.ndarray) -> np.ndarray:
+        """Modulated PSF at the pyramid tip (centred, summing to 1), for figures."""
+        return self.propagator.focal_intensity(opd_nm, band=self.index)
 
 
 class PolychromaticPyramid:
@@ -38,13 +78,15 @@ class PolychromaticPyramid:
     central_obstruction : float
         Used only when ``pupil`` is not given.
     n_modulation_points : int or sequence of int, optional
-        Per band; default the <= 1 lambda/D spacing rule of each band.
+        One count for all bands or one per band; default the spacing rule of each band.
     backend : FFTBackend, optional
     method, kernels, chunk_bytes
         As for :class:`~soapy_pwfs.optics.pyramid.Pyramid`.
     pupil_offset_px : sequence of float, optional
         Chromatic pupil offset of each band (detector px along x and y, positive away
         from the axis), applied as a per-band face tilt; None: achromatic prism.
+    modulation_spacing_lambda_over_d : float
+        Largest spacing of the default modulation points along the circle, lambda/D.
     """
 
     def __init__(
@@ -61,6 +103,7 @@ class PolychromaticPyramid:
         kernels: str = "numba",
         chunk_bytes: int = DEFAULT_CHUNK_BYTES,
         pupil_offset_px: Sequence[float] | None = None,
+        modulation_spacing_lambda_over_d: float = 1.0,
     ) -> None:
         waves = [float(w) for w in wavelengths_nm]
         if not waves:
@@ -69,15 +112,14 @@ class PolychromaticPyramid:
             raise ParameterError(
                 "wavelengths_nm", f"must be strictly increasing, one entry per band (got {waves})"
             )
-        if n_modulation_points is None or np.isscalar(n_modulation_points):
-            counts = [n_modulation_points] * len(waves)
-        else:
-            counts = list(n_modulation_points)
-            if len(counts) != len(waves):
-                raise ParameterError(
-                    "n_modulation_points",
-                    f"needs one value per band ({len(waves)}), got {len(counts)}",
-                )
+        modulations = band_modulations(
+            waves,
+            diameter_m,
+            modulation_arcsec,
+            geometry,
+            n_modulation_points,
+            modulation_spacing_lambda_over_d,
+        )
         if pupil is None:
             pupil = circular_pupil(geometry.n_phase, central_obstruction)
         self.backend = backend if backend is not None else FFTBackend()
@@ -85,33 +127,19 @@ class PolychromaticPyramid:
         self.pupil = np.asarray(pupil, dtype=float)
         self.wavelengths_nm = np.asarray(waves)
         self.modulation_arcsec = float(modulation_arcsec)
-        self.bands = tuple(
-            Pyramid(
-                w,
-                diameter_m,
-                modulation_arcsec,
-                geometry,
-                pupil=self.pupil,
-                n_modulation_points=c,
-                backend=self.backend,
-                method=method,
-                kernels=kernels,
-                chunk_bytes=chunk_bytes,
-            )
-            for w, c in zip(waves, counts, strict=True)
-        )
         self.propagator = PyramidPropagator(
             geometry,
             self.pupil,
             waves,
-            [b.modulation_lambda_over_d for b in self.bands],
-            [b.n_modulation_points for b in self.bands],
+            [m.modulation_lambda_over_d for m in modulations],
+            [m.n_modulation_points for m in modulations],
             self.backend,
             method=method,
             kernels=kernels,
             chunk_bytes=chunk_bytes,
             pupil_offset_px=pupil_offset_px,
         )
+        self.bands = tuple(PyramidBand(m, self.propagator, i) for i, m in enumerate(modulations))
 
     @property
     def n_bands(self) -> int:

@@ -31,7 +31,6 @@ from soapy_pwfs.errors import ConfigError, ParameterError
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.geometry import circular_pupil, make_geometry
 from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
-from soapy_pwfs.optics.pyramid import default_modulation_points, modulation_radius_lambda_over_d
 from soapy_pwfs.photometry import photons_per_frame
 from soapy_pwfs.science import ScienceCamera
 from soapy_pwfs.sensor import ProgressCallback, PyramidSensor
@@ -131,17 +130,7 @@ def build_optics(config: SimulationConfig) -> tuple[np.ndarray, PolychromaticPyr
         backend = FFTBackend(precision=num.precision, threads=num.threads, planner=num.fft_planner)
         points = wfs.modulation_points
         if points is not None and len(points) == 1:
-            points = points * len(wfs.wavelengths_nm)
-        if points is None and wfs.modulation_spacing_lambda_over_d != 1.0:
-            points = tuple(
-                default_modulation_points(
-                    modulation_radius_lambda_over_d(
-                        wfs.modulation_arcsec, w, config.telescope.diameter_m
-                    ),
-                    wfs.modulation_spacing_lambda_over_d,
-                )
-                for w in wfs.wavelengths_nm
-            )
+            points = points[0]
         pyramid = PolychromaticPyramid(
             wfs.wavelengths_nm,
             config.telescope.diameter_m,
@@ -154,6 +143,7 @@ def build_optics(config: SimulationConfig) -> tuple[np.ndarray, PolychromaticPyr
             kernels=num.kernels,
             chunk_bytes=int(num.chunk_mib * 2**20),
             pupil_offset_px=band_pupil_offsets(config),
+            modulation_spacing_lambda_over_d=wfs.modulation_spacing_lambda_over_d,
         )
     except ParameterError as exc:
         raise ConfigError(config_key(exc.parameter), exc.reason) from None

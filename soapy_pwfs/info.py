@@ -6,8 +6,8 @@ import math
 
 from soapy_pwfs.atmosphere import r0_at_wavelength
 from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.optics.bands import band_modulations
 from soapy_pwfs.optics.geometry import ARCSEC_RAD, lambda_over_d_rad, make_geometry
-from soapy_pwfs.optics.pyramid import default_modulation_points, modulation_radius_lambda_over_d
 
 
 def derived_quantities(config: SimulationConfig) -> dict:
@@ -33,14 +33,17 @@ def derived_quantities(config: SimulationConfig) -> dict:
     d = config.telescope.diameter_m
     photons = photons_for(config)
     points = wfs.modulation_points
+    modulations = band_modulations(
+        wfs.wavelengths_nm,
+        d,
+        wfs.modulation_arcsec,
+        geometry,
+        points[0] if points is not None and len(points) == 1 else points,
+        wfs.modulation_spacing_lambda_over_d,
+        require_fit=False,
+    )
     bands = []
-    for i, w in enumerate(wfs.wavelengths_nm):
-        radius = modulation_radius_lambda_over_d(wfs.modulation_arcsec, w, d)
-        n_points = (
-            default_modulation_points(radius, wfs.modulation_spacing_lambda_over_d)
-            if points is None
-            else points[0 if len(points) == 1 else i]
-        )
+    for i, (w, band) in enumerate(zip(wfs.wavelengths_nm, modulations, strict=True)):
         if config.detector.type == "mkid":
             r = float(
                 resolving_power_at(
@@ -57,8 +60,8 @@ def derived_quantities(config: SimulationConfig) -> dict:
                 "wavelength_nm": w,
                 "r0_m": r0_at_wavelength(config.atmosphere.r0_500nm_m, w),
                 "lambda_over_d_arcsec": lambda_over_d_rad(w, d) / ARCSEC_RAD,
-                "modulation_lambda_over_d": radius,
-                "modulation_points": int(n_points),
+                "modulation_lambda_over_d": band.modulation_lambda_over_d,
+                "modulation_points": band.n_modulation_points,
                 "photons_per_frame": float(photons[i]),
                 "resolving_power": r,
             }

@@ -49,8 +49,8 @@ def band_widths_nm(config: SimulationConfig) -> tuple[float, ...]:
 
 def validate(config: SimulationConfig) -> None:
     """Raise :class:`ConfigError` for any inconsistent combination of keys."""
-    from soapy_pwfs.optics.geometry import ARCSEC_RAD, lambda_over_d_rad, make_geometry
-    from soapy_pwfs.optics.pyramid import FIELD_MARGIN_LAMBDA_OVER_D
+    from soapy_pwfs.optics.bands import band_modulations
+    from soapy_pwfs.optics.geometry import make_geometry
 
     wfs = config.wfs
     waves = wfs.wavelengths_nm
@@ -88,19 +88,10 @@ def validate(config: SimulationConfig) -> None:
     except ParameterError as exc:
         raise ConfigError(config_key(exc.parameter), exc.reason) from None
 
-    diameter = config.telescope.diameter_m
-    limit = geometry.max_modulation_lambda_over_d(FIELD_MARGIN_LAMBDA_OVER_D)
-    for w in waves:
-        radius = wfs.modulation_arcsec * ARCSEC_RAD / lambda_over_d_rad(w, diameter)
-        if radius > limit:
-            max_arcsec = limit * lambda_over_d_rad(w, diameter) / ARCSEC_RAD
-            raise ConfigError(
-                "wfs.modulation_arcsec",
-                f"{wfs.modulation_arcsec:g} arcsec is {radius:.1f} lambda/D at {w:g} nm, "
-                f"beyond that band's focal field (radius {geometry.n_phase / 2:g} lambda/D "
-                f"less {FIELD_MARGIN_LAMBDA_OVER_D:g} margin); use <= {max_arcsec:.3f} arcsec "
-                "or raise wfs.oversampling",
-            )
+    try:  # the modulation circle of every band must fit the focal field
+        band_modulations(waves, config.telescope.diameter_m, wfs.modulation_arcsec, geometry)
+    except ParameterError as exc:
+        raise ConfigError(config_key(exc.parameter), exc.reason) from None
 
     fractions = [layer.fraction for layer in config.atmosphere.layers]
     if abs(sum(fractions) - 1.0) > 1e-6:

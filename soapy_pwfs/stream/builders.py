@@ -363,21 +363,27 @@ def uses_stream(config: SimulationConfig) -> bool:
 
 def modulation_points_per_band(config: SimulationConfig) -> list[int]:
     """Points on the modulation circle of each band, as the optics will build them."""
-    from soapy_pwfs.optics.pyramid import (
-        default_modulation_points,
-        modulation_radius_lambda_over_d,
-    )
+    from soapy_pwfs.optics.bands import band_modulations
+    from soapy_pwfs.optics.geometry import make_geometry
 
     wfs = config.wfs
-    if wfs.modulation_points is not None:
-        points = list(wfs.modulation_points)
-        return points * len(wfs.wavelengths_nm) if len(points) == 1 else points
-    return [
-        default_modulation_points(
-            modulation_radius_lambda_over_d(wfs.modulation_arcsec, w, config.telescope.diameter_m)
-        )
-        for w in wfs.wavelengths_nm
-    ]
+    geometry = make_geometry(
+        wfs.detector_pupil_px,
+        wfs.oversampling,
+        wfs.pupil_separation_px,
+        focal_sampling=wfs.focal_sampling,
+    )
+    points = wfs.modulation_points
+    bands = band_modulations(
+        wfs.wavelengths_nm,
+        config.telescope.diameter_m,
+        wfs.modulation_arcsec,
+        geometry,
+        points[0] if points is not None and len(points) == 1 else points,
+        wfs.modulation_spacing_lambda_over_d,
+        require_fit=False,
+    )
+    return [b.n_modulation_points for b in bands]
 
 
 def validate_frame_builder(config: SimulationConfig) -> None:

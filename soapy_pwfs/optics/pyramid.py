@@ -147,57 +147,13 @@ class PyramidPropagator:
         self.propagation: Propagation = METHODS[method](
             self.layout, backend, loops, self.chunk_bytes
         )
-
-    # ------------------------------------------------------- shared numbers
-    @property
-    def wavelengths_nm(self) -> np.ndarray:
-        """Band wavelengths, nm."""
-        return self.layout.wavelengths_nm
-
-    @property
-    def n_bands(self) -> int:
-        """Number of bands."""
-        return self.layout.n_bands
-
-    @property
-    def modulation_lambda_over_d(self) -> np.ndarray:
-        """Modulation radius of each band, lambda/D."""
-        return self.layout.modulation_lambda_over_d
-
-    @property
-    def n_points_on_circle(self) -> np.ndarray:
-        """Points on the modulation circle of each band."""
-        return self.layout.n_points_on_circle
-
-    @property
-    def n_points(self) -> np.ndarray:
-        """Propagated points of each band (all of the circle unless ``point_subsets``)."""
-        return self.layout.n_points
-
-    @property
-    def point_subsets(self) -> list[np.ndarray]:
-        """Indices of the propagated points of each band."""
-        return self.layout.point_subsets
-
-    @property
-    def points_px(self) -> np.ndarray:
-        """(points, 2) modulation offsets (y, x), focal samples, all bands."""
-        return self.layout.points_px
-
-    @property
-    def band_of_point(self) -> np.ndarray:
-        """Band of each row of :attr:`points_px`."""
-        return self.layout.band_of_point
-
-    @property
-    def pupil_offset_px(self) -> np.ndarray | None:
-        """Chromatic pupil offset of each band, detector px (None: achromatic)."""
-        return self.layout.pupil_offset_px
-
-    @property
-    def fft_size(self) -> int:
-        """FFT grid side, samples."""
-        return self.layout.fft_size
+        lay = self.layout  # its numbers, under the names users of the propagator know
+        self.wavelengths_nm, self.n_bands = lay.wavelengths_nm, lay.n_bands
+        self.modulation_lambda_over_d = lay.modulation_lambda_over_d
+        self.n_points_on_circle, self.n_points = lay.n_points_on_circle, lay.n_points
+        self.point_subsets, self.pupil_offset_px = lay.point_subsets, lay.pupil_offset_px
+        self.points_px, self.band_of_point = lay.points_px, lay.band_of_point
+        self.fft_size = lay.fft_size
 
     # ---------------------------------------- used by ``soapy_pwfs bench``
     def _items_per_chunk(self, n_items: int) -> int:
@@ -256,27 +212,7 @@ class PyramidPropagator:
 
     def focal_intensity(self, opd_nm: np.ndarray, band: int = 0) -> np.ndarray:
         """Modulated PSF at the pyramid tip for one band, centred, normalised to sum 1."""
-        lay = self.layout
-        size = self.fft_size
-        rows, cols = lay.pupil_slice
-        field = np.zeros((size, size), dtype=complex)
-        field[rows, cols] = lay.pupil_ramp * np.exp(
-            1j * np.asarray(opd_nm) * lay.phase_per_nm[band]
-        )
-        psf = np.abs(np.fft.fft2(field)) ** 2
-        total = np.zeros_like(psf)
-        freq = np.fft.fftfreq(size, d=1.0 / size)
-        for p in range(lay.first_point[band], lay.first_point[band + 1]):
-            dy, dx = lay.points_px[p]
-            # Sub-sample shifts by Fourier interpolation of the PSF (illustration only).
-            total += np.abs(
-                np.fft.ifft2(
-                    np.fft.fft2(psf)
-                    * np.exp(-2j * np.pi * (dy * freq[:, None] + dx * freq[None, :]) / size)
-                )
-            )
-        total /= total.sum()
-        return np.fft.fftshift(total)
+        return self.layout.modulated_psf(opd_nm, band)
 
 
 class Pyramid:

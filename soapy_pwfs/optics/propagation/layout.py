@@ -208,3 +208,27 @@ class PropagationLayout:
         kernels.write_pupil_field(
             out, start, start, self.pupil_ramp, screen, float(self.phase_per_nm[band])
         )
+
+    def modulated_psf(self, opd_nm: np.ndarray, band: int = 0) -> np.ndarray:
+        """Modulated PSF at the pyramid tip for one band, centred, normalised to sum 1
+        (for figures: the shifts are Fourier interpolations of the PSF)."""
+        size = self.fft_size
+        rows, cols = self.pupil_slice
+        field = np.zeros((size, size), dtype=complex)
+        field[rows, cols] = self.pupil_ramp * np.exp(
+            1j * np.asarray(opd_nm) * self.phase_per_nm[band]
+        )
+        psf = np.abs(np.fft.fft2(field)) ** 2
+        total = np.zeros_like(psf)
+        freq = np.fft.fftfreq(size, d=1.0 / size)
+        for p in range(self.first_point[band], self.first_point[band + 1]):
+            dy, dx = self.points_px[p]
+            # Sub-sample shifts by Fourier interpolation of the PSF (illustration only).
+            total += np.abs(
+                np.fft.ifft2(
+                    np.fft.fft2(psf)
+                    * np.exp(-2j * np.pi * (dy * freq[:, None] + dx * freq[None, :]) / size)
+                )
+            )
+        total /= total.sum()
+        return np.fft.fftshift(total)

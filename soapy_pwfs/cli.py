@@ -458,25 +458,47 @@ def build_parser() -> argparse.ArgumentParser:
         default=argparse.SUPPRESS,
         help="show the traceback of an error",
     )
+    _add_run_command(sub, common)
+    _add_info_command(sub, common)
+    _add_bench_command(sub, common)
+    _add_sweep_command(sub, common)
+    _add_paper_command(sub, common)
+    _add_flux_command(sub, common)
+    _add_gains_command(sub, common)
+    _add_plot_command(sub, common)
+    _add_dispersion_command(sub, common)
+    _add_cache_command(sub, common)
+    _add_soapy_command(sub, common)
+    return parser
 
-    def with_config(p, required=True):
-        if required:
-            p.add_argument("config", help="YAML configuration (e.g. conf/mkid_500_1700.yaml)")
-        _add_set_option(p, "override a key, e.g. --set photometry.magnitude=12")
 
+def _with_config(p: argparse.ArgumentParser, required: bool = True) -> None:
+    if required:
+        p.add_argument("config", help="YAML configuration (e.g. conf/mkid_500_1700.yaml)")
+    _add_set_option(p, "override a key, e.g. --set photometry.magnitude=12")
+
+
+def _add_run_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs run``."""
     p = sub.add_parser("run", parents=[common], help="run a closed loop and write a run folder")
-    with_config(p)
+    _with_config(p)
     p.add_argument("--frames", type=int, help="frames to simulate (loop.frames)")
     p.add_argument("--seed", type=int, help="random seed (seed)")
     p.add_argument("--out", help="output folder (default runs/NAME_seedSEED)")
     p.add_argument("--no-figures", action="store_true", help="skip PNG figures")
     p.set_defaults(func=cmd_run)
 
+
+def _add_info_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs info``."""
     p = sub.add_parser("info", parents=[common], help="print derived quantities of a configuration")
-    with_config(p)
+    _with_config(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_info)
 
+
+def _add_bench_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs bench``."""
     p = sub.add_parser("bench", parents=[common], help="measure speed and memory (writes JSON)")
     p.add_argument("config", nargs="?", default=None, help="configuration to time (optional)")
     p.add_argument("--quick", action="store_true", help="small sizes only (a minute)")
@@ -490,8 +512,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_bench)
 
+
+def _add_sweep_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs sweep``."""
     p = sub.add_parser("sweep", parents=[common], help="run a grid of closed loops, resumable")
-    with_config(p)
+    _with_config(p)
     p.add_argument(
         "--param",
         action="append",
@@ -516,6 +541,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_sweep)
 
+
+def _add_paper_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs paper``."""
     p = sub.add_parser(
         "paper", parents=[common], help="compute a paper figure from conf/paper/<figure>.yaml"
     )
@@ -537,13 +565,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_paper)
 
+
+def _add_flux_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs flux``."""
     p = sub.add_parser(
         "flux", parents=[common], help="magnitude -> photons per frame per band (CSV + PNG)"
     )
-    with_config(p)
+    _with_config(p)
     p.add_argument("--out", default="runs/flux", help="output folder")
     p.set_defaults(func=cmd_flux)
 
+
+def _add_gains_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs gains``."""
     p = sub.add_parser(
         "gains", parents=[common], help="optical gains of KL modes from a run folder"
     )
@@ -557,6 +591,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_gains)
 
+
+def _add_plot_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs plot``."""
     p = sub.add_parser(
         "plot", parents=[common], help="compare run folders (residual and Strehl vs frame)"
     )
@@ -565,6 +602,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--smooth", type=int, default=50, help="running mean, frames")
     p.set_defaults(func=cmd_plot)
 
+
+def _add_dispersion_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs dispersion``."""
     p = sub.add_parser(
         "dispersion",
         parents=[common],
@@ -574,17 +614,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/dispersion", help="output folder")
     p.set_defaults(func=cmd_dispersion)
 
+
+def _add_cache_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs cache``."""
     p = sub.add_parser("cache", parents=[common], help="show or clear the set-up cache")
     p.add_argument("--clear", action="store_true")
     p.set_defaults(func=cmd_cache)
 
+
+def _add_soapy_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs soapy``."""
     p = sub.add_parser("soapy", help="run a Soapy YAML with our WFS plugged in (needs soapy)")
     p.add_argument("config", help="Soapy YAML (e.g. conf/soapy/mkid_pwfs.yaml)")
     _add_set_option(p, "override a Soapy key, e.g. --set WFS.0.scheme=summed --set nIters=100")
     p.add_argument("--frames", type=int, help="loop frames (Soapy's nIters)")
     p.add_argument("--verbosity", type=int, help="Soapy's logging level (0 silent)")
     p.set_defaults(func=cmd_soapy)
-    return parser
 
 
 def _one_line(text: str) -> str:

@@ -25,6 +25,7 @@ import re
 import signal
 import threading
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,6 +46,7 @@ from soapy_pwfs.config.loader import (
     read_config_mapping,
 )
 from soapy_pwfs.errors import ConfigError
+from soapy_pwfs.preflight import check_output_dir, check_resources
 
 Report = Callable[[str], None]
 
@@ -393,6 +395,43 @@ def run_sweep(
     base = read_config_mapping(config_path)
     for key, value in (overrides or {}).items():
         apply_override(base, key, value)
+    seed_list = _seed_list(base, seeds)
+    _check_sweep_inputs(grid, frames, scheduler)
+    points = expand_grid(grid, variants, seed_list)
+    # Validate every point before running any: a typo must not surface after hours.
+    configs = {}
+    for point in points:
+        configs[point.point_id] = config = _point_config(base, point, frames)
+        check_resources(config)
+    check_output_dir(out_dir)
+    (out_dir / "points").mkdir(exist_ok=True)
+    remove_stale_temporaries(out_dir / "points")
+    _write_definition(out_dir, config_path, overrides, grid, variants, seed_list, frames)
+    done, stale = _reusable_points(points, configs, _finished(out_dir, report))
+    todo = [p for p in points if p.point_id not in done]
+    n_stale = sum(len(v) for v in stale.values())
+    report(
+        f"sweep: {len(points)} points, {len(done)} already done, "
+        f"{len(todo)} to run ({n_stale} to recompute, {len(todo) - n_stale} new) ({scheduler})"
+    )
+    for why, ids in stale.items():
+        report(f"sweep: recomputing {len(ids)} point(s) whose settings changed: {why}")
+    rows = [done[p.point_id] for p in points if p.point_id in done]
+
+    def finished(row: dict) -> None:
+        _write_point(out_dir, row)  # again: a remote Dask worker may not share this disk
+        rows.append(row)
+        _write_tables(out_dir, rows)
+        report(f"[{len(rows)}/{len(points)}] {_point_labels(row)}")
+
+    runner = {"serial": _run_serial, "processes": _run_processes}.get(scheduler, _run_dask)
+    runner(scheduler, base, todo, frames, str(out_dir), finished)
+    _write_tables(out_dir, rows)
+    return rows
+
+
+def _seed_list(base: Mapping[str, Any], seeds: int | Sequence[int]) -> list[int]:
+    """Seeds ``base, base+1, ...`` for a count, or the explicit list."""
     if isinstance(seeds, int):
         if isinstance(seeds, bool) or seeds < 1:
             raise ConfigError("--seeds", f"must be >= 1 atmospheres (got {seeds})")
@@ -401,28 +440,26 @@ def run_sweep(
         except (TypeError, ValueError):
             config_from_dict(base)  # names the bad 'seed'
             raise
-        seed_list = list(range(base_seed, base_seed + seeds))
-    else:
-        seed_list = [int(s) for s in seeds]
-        if not seed_list:
-            raise ConfigError("--seeds", "needs at least one seed")
+        return list(range(base_seed, base_seed + seeds))
+    seed_list = [int(s) for s in seeds]
+    if not seed_list:
+        raise ConfigError("--seeds", "needs at least one seed")
+    return seed_list
+
+
+def _check_sweep_inputs(
+    grid: Mapping[str, Sequence[Any]], frames: int | None, scheduler: str
+) -> None:
     if frames is not None and (isinstance(frames, bool) or int(frames) < 1):
         raise ConfigError("--frames", f"must be >= 1 (got {frames})")
     for key, values in grid.items():
         if not key or not list(values):
             raise ConfigError("--param", f"'{key}' needs KEY=V1,V2,... with at least one value")
     _check_scheduler(scheduler)
-    points = expand_grid(grid, variants, seed_list)
-    # Validate every point before running any: a typo must not surface after hours.
-    from soapy_pwfs.preflight import check_output_dir, check_resources
 
-    configs = {}
-    for point in points:
-        configs[point.point_id] = config = _point_config(base, point, frames)
-        check_resources(config)
-    check_output_dir(out_dir)
-    (out_dir / "points").mkdir(exist_ok=True)
-    remove_stale_temporaries(out_dir / "points")
+
+def _write_definition(out_dir, config_path, overrides, grid, variants, seed_list, frames) -> None:
+    """``sweep.yaml``: what the folder holds, for people (resume reads the points)."""
     atomic_write_text(
         out_dir / "sweep.yaml",
         yaml.safe_dump(
@@ -438,7 +475,12 @@ def run_sweep(
             sort_keys=False,
         ),
     )
-    stored = _finished(out_dir, report)
+
+
+def _reusable_points(
+    points: Sequence[SweepPoint], configs: Mapping[str, Any], stored: Mapping[str, dict]
+) -> tuple[dict[str, dict], dict[str, list[str]]]:
+    """Stored rows whose fingerprint matches, and why each other stored point is stale."""
     done: dict[str, dict] = {}
     stale: dict[str, list[str]] = {}
     for point in points:
@@ -456,76 +498,65 @@ def run_sweep(
         else:
             why = _differences(row.get("config"), config_to_dict(config)) or "settings changed"
         stale.setdefault(why, []).append(point.point_id)
-    todo = [p for p in points if p.point_id not in done]
-    n_stale = sum(len(v) for v in stale.values())
-    report(
-        f"sweep: {len(points)} points, {len(done)} already done, "
-        f"{len(todo)} to run ({n_stale} to recompute, {len(todo) - n_stale} new) ({scheduler})"
+    return done, stale
+
+
+_UNLABELLED = frozenset(
+    {
+        "point_id",
+        "mean_strehl",
+        "residual_rms_nm_last10pct",
+        "wall_s",
+        "frames",
+        "seconds_per_frame",
+        "fingerprint",
+        "version",
+        "empty_frames",
+    }
+)
+
+
+def _point_labels(row: Mapping[str, Any]) -> str:
+    """``key=value`` of the grid coordinates of a finished row."""
+    return ", ".join(f"{k}={row[k]}" for k in row if k not in NESTED_KEYS and k not in _UNLABELLED)
+
+
+def _run_serial(scheduler, base, todo, frames, out_dir, finished) -> None:
+    for point in todo:
+        finished(run_point(base, point, frames, out_dir))
+
+
+def _run_processes(scheduler, base, todo, frames, out_dir, finished) -> None:
+    pool = ProcessPoolExecutor(
+        max_workers=max(1, (os.cpu_count() or 2) // 2),
+        initializer=_worker_init,
+        initargs=(os.getpid(),),
     )
-    for why, ids in stale.items():
-        report(f"sweep: recomputing {len(ids)} point(s) whose settings changed: {why}")
-    rows = [done[p.point_id] for p in points if p.point_id in done]
+    try:
+        futures = [pool.submit(run_point, base, p, frames, out_dir) for p in todo]
+        for future in as_completed(futures):
+            finished(future.result())
+    except BaseException:
+        _stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
 
-    def finished(row: dict) -> None:
-        _write_point(out_dir, row)  # again: a remote Dask worker may not share this disk
-        rows.append(row)
-        _write_tables(out_dir, rows)
-        labels = ", ".join(
-            f"{k}={row[k]}"
-            for k in row
-            if k not in NESTED_KEYS
-            and k
-            not in {
-                "point_id",
-                "mean_strehl",
-                "residual_rms_nm_last10pct",
-                "wall_s",
-                "frames",
-                "seconds_per_frame",
-                "fingerprint",
-                "version",
-                "empty_frames",
-            }
-        )
-        report(f"[{len(rows)}/{len(points)}] {labels}")
 
-    if scheduler == "serial":
-        for point in todo:
-            finished(run_point(base, point, frames, str(out_dir)))
-    elif scheduler == "processes":
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+def _run_dask(scheduler, base, todo, frames, out_dir, finished) -> None:
+    # dask is imported only here: serial and process sweeps never pay its start-up.
+    from dask.distributed import Client, LocalCluster
+    from dask.distributed import as_completed as dask_as_completed
 
-        pool = ProcessPoolExecutor(
-            max_workers=max(1, (os.cpu_count() or 2) // 2),
-            initializer=_worker_init,
-            initargs=(os.getpid(),),
-        )
-        try:
-            futures = [pool.submit(run_point, base, p, frames, str(out_dir)) for p in todo]
-            for future in as_completed(futures):
-                finished(future.result())
-        except BaseException:
-            _stop_pool(pool)
-            raise
-        pool.shutdown(wait=True)
-    else:
-        from dask.distributed import Client, LocalCluster, as_completed
-
-        cluster = LocalCluster(n_workers=1, threads_per_worker=1) if scheduler == "dask" else None
-        try:
-            with Client(cluster if cluster is not None else scheduler) as client:
-                futures = [
-                    client.submit(run_point, base, p, frames, str(out_dir), pure=False)
-                    for p in todo
-                ]
-                try:
-                    for future in as_completed(futures):
-                        finished(future.result())
-                except BaseException:
-                    client.cancel(futures)  # interrupted: no worker goes on computing
-                    raise
-        finally:
-            if cluster is not None:
-                cluster.close()
-    _write_tables(out_dir, rows)
-    return rows
+    cluster = LocalCluster(n_workers=1, threads_per_worker=1) if scheduler == "dask" else None
+    try:
+        with Client(cluster if cluster is not None else scheduler) as client:
+            futures = [client.submit(run_point, base, p, frames, out_dir, pure=False) for p in todo]
+            try:
+                for future in dask_as_completed(futures):
+                    finished(future.result())
+            except BaseException:
+                client.cancel(futures)  # interrupted: no worker goes on computing
+                raise
+    finally:
+        if cluster is not None:
+            cluster.close()

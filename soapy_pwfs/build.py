@@ -103,6 +103,7 @@ def build_detector(config: SimulationConfig, shape: tuple[int, int]):
             resolving_power=det.resolving_power,
             reference_wavelength_nm=det.reference_wavelength_nm,
             resolution_scaling=det.resolution_scaling,
+            band_widths_nm=band_widths_nm(config),
             dead_time_us=det.dead_time_us,
             pixel_yield=det.pixel_yield,
             quantum_efficiency=qe_value,

@@ -218,12 +218,17 @@ def band_confusion_matrix(
     resolving_power: float = math.inf,
     reference_wavelength_nm: float = 1000.0,
     resolution_scaling: ResolutionScaling = "constant_energy_width",
+    band_widths_nm: Sequence[float] | None = None,
 ) -> np.ndarray:
     """Probability that a photon of one band is measured in each band bin.
 
-    A photon of true energy E (the centre of its band) is measured with a Gaussian
-    energy error of FWHM E / R(lambda), and is assigned to the bin whose wavelength
-    range contains hc / E_measured.
+    A photon of true energy E is measured with a Gaussian energy error of FWHM
+    E / R(lambda), and is assigned to the bin whose wavelength range contains
+    hc / E_measured. Without ``band_widths_nm`` every photon of a band has the band
+    centre's energy; with it, the true wavelengths of band i are spread uniformly
+    (a flat photon spectrum per nm) over ``centre_i -+ width_i / 2`` and the matrix
+    is the average over them, so photons near a bin edge are misassigned even when
+    the centres are far apart.
 
     Parameters
     ----------
@@ -239,6 +244,12 @@ def band_confusion_matrix(
         Wavelength at which R = R0 [nm].
     resolution_scaling : {"constant_energy_width", "constant_R", "fano"}
         Wavelength dependence of R, see :func:`resolving_power_at`.
+    band_widths_nm : sequence of float or None
+        Full width of each band's true spectrum [nm], one per band, each > 0 and
+        < 2 x its centre. ``None`` (default): monochromatic bands at their centres.
+        At infinite resolution the widths do not matter only if each band lies
+        inside its own bin; otherwise the matrix is the fraction of each band
+        inside each bin.
 
     Returns
     -------
@@ -247,24 +258,109 @@ def band_confusion_matrix(
     """
     wl = _check_band_wavelengths(band_wavelengths_nm)
     edges = _check_band_edges(band_edges_nm, wl)
-    r = resolving_power_at(wl, resolving_power, reference_wavelength_nm, resolution_scaling)
     nb = wl.size
-    if math.isinf(float(resolving_power)):
-        # Edges strictly bracket the centres, so each band lands in its own bin.
-        return np.eye(nb)
+    widths = _check_band_widths(band_widths_nm, wl)
+    if math.isinf(_check_resolving_power(resolving_power)):
+        if widths is None:
+            # Edges strictly bracket the centres, so each band lands in its own bin.
+            return np.eye(nb)
+        lo, hi = wl - 0.5 * widths, wl + 0.5 * widths
+        overlap = np.minimum(hi[:, None], edges[None, 1:]) - np.maximum(
+            lo[:, None], edges[None, :-1]
+        )
+        fraction = np.clip(overlap, 0.0, None) / widths[:, None]
+        # A band inside its own bin (contiguous bands ending on the bin edges included,
+        # up to round-off) is exactly the identity row, as without widths.
+        fraction[fraction < _FRACTION_ROUND_OFF] = 0.0
+        own = np.diag(fraction) > 1.0 - _FRACTION_ROUND_OFF
+        fraction[own] = np.eye(nb)[own]
+        return fraction
+    lam_true, weights = _band_wavelength_nodes(
+        wl, widths, resolving_power, reference_wavelength_nm, resolution_scaling
+    )
+    probabilities = _bin_probabilities(
+        lam_true.ravel(), edges, resolving_power, reference_wavelength_nm, resolution_scaling
+    ).reshape(*lam_true.shape, nb)
+    return np.einsum("bk,bkj->bj", weights, probabilities)
 
+
+def _check_band_widths(band_widths_nm: Sequence[float] | None, wl: np.ndarray) -> np.ndarray | None:
+    if band_widths_nm is None:
+        return None
+    widths = np.asarray(band_widths_nm, dtype=np.float64)
+    if widths.shape != wl.shape:
+        raise ValueError(
+            f"band_widths_nm must have one width per band ({wl.size}) (got shape {widths.shape})"
+        )
+    if not np.all(np.isfinite(widths)) or np.any(widths <= 0.0) or np.any(widths >= 2.0 * wl):
+        raise ValueError(
+            f"band_widths_nm must be finite, > 0 and < 2 x the band centre (got "
+            f"{widths.tolist()} nm for centres {wl.tolist()} nm); use None for "
+            "monochromatic bands"
+        )
+    return widths
+
+
+def _bin_probabilities(
+    lam_true_nm: np.ndarray,
+    edges: np.ndarray,
+    resolving_power: float,
+    reference_wavelength_nm: float,
+    resolution_scaling: ResolutionScaling,
+) -> np.ndarray:
+    """P(measured in bin j | true wavelength), ``(n_wavelengths, n_bins)``."""
+    r = resolving_power_at(
+        lam_true_nm, resolving_power, reference_wavelength_nm, resolution_scaling
+    )
     with np.errstate(divide="ignore"):
         e_edges = HC_EV_NM / edges  # descending; lambda = 0 -> +inf energy
     if math.isinf(edges[-1]):
         # The reddest bin takes every measured energy below its upper edge,
         # including the unphysical E <= 0 tail of the Gaussian, so rows sum to 1.
         e_edges[-1] = -np.inf
-    e_true = HC_EV_NM / wl
+    e_true = HC_EV_NM / lam_true_nm
     sigma = e_true / (r * _FWHM_PER_SIGMA)
-    z = (e_edges[None, :] - e_true[:, None]) / sigma[:, None]
-    cdf = ndtr(z)
+    cdf = ndtr((e_edges[None, :] - e_true[:, None]) / sigma[:, None])
     # Bin j spans energies (e_edges[j+1], e_edges[j]].
     return cdf[:, :-1] - cdf[:, 1:]
+
+
+#: Fractions of a band this small are round-off of band ends placed on bin edges.
+_FRACTION_ROUND_OFF = 1e-9
+#: Gauss-Legendre nodes per panel of the in-band wavelength integral.
+_NODES_PER_PANEL = 8
+#: Panels per energy-resolution sigma (in wavelength) across a band, and the cap.
+_PANELS_PER_SIGMA = 2.0
+_MAX_PANELS = 4096
+
+
+def _band_wavelength_nodes(
+    wl: np.ndarray,
+    widths: np.ndarray | None,
+    resolving_power: float,
+    reference_wavelength_nm: float,
+    resolution_scaling: ResolutionScaling,
+) -> tuple[np.ndarray, np.ndarray]:
+    """True wavelengths [nm] and weights (sum 1 per band) of a flat in-band spectrum.
+
+    Composite Gauss-Legendre over each band, with panels no wider than half the
+    narrowest wavelength sigma of the energy response, so that the step of the bin
+    probability at a bin edge (width ~ sigma) is resolved. ``(n_bands, n_nodes)``.
+    """
+    if widths is None:
+        return wl[:, None], np.ones((wl.size, 1))
+    lo, hi = wl - 0.5 * widths, wl + 0.5 * widths
+    # sigma_lambda / lambda = sigma_E / E = 1 / (R FWHM_PER_SIGMA); the narrowest
+    # sigma of a band is at one of its ends.
+    ends = np.concatenate((lo, hi))
+    r_ends = resolving_power_at(ends, resolving_power, reference_wavelength_nm, resolution_scaling)
+    sigma_min = np.min(ends / (r_ends * _FWHM_PER_SIGMA))
+    n_panels = int(np.clip(np.ceil(_PANELS_PER_SIGMA * np.max(widths) / sigma_min), 4, _MAX_PANELS))
+    x, w = np.polynomial.legendre.leggauss(_NODES_PER_PANEL)
+    panel = (np.arange(n_panels)[:, None] + 0.5 * (x[None, :] + 1.0)).ravel() / n_panels
+    weights = np.tile(w, n_panels) / (2.0 * n_panels)
+    lam = lo[:, None] + (hi - lo)[:, None] * panel[None, :]
+    return lam, np.broadcast_to(weights, lam.shape).copy()
 
 
 def dead_time_loss(rate_hz: float | np.ndarray, dead_time_s: float) -> np.ndarray:
@@ -355,6 +451,10 @@ class MKIDDetector:
     band_edges_nm : sequence of float or None
         ``n_bands + 1`` measured-bin edges [nm], ascending, bracketing each centre.
         Default: midpoints, outer edges 0 and +inf.
+    band_widths_nm : sequence of float or None
+        Full width of each band's true spectrum [nm] (flat per nm), one per band;
+        photons near a bin edge are then misassigned, see
+        :func:`band_confusion_matrix`. ``None``: monochromatic bands at their centres.
     dead_time_us : float
         Non-paralyzable dead time after each detected photon [us], >= 0.
     pixel_yield : float
@@ -407,6 +507,7 @@ class MKIDDetector:
         reference_wavelength_nm: float = 1000.0,
         resolution_scaling: ResolutionScaling = "constant_energy_width",
         band_edges_nm: Sequence[float] | None = None,
+        band_widths_nm: Sequence[float] | None = None,
         dead_time_us: float = 10.0,
         pixel_yield: float = 1.0,
         quantum_efficiency: float | Sequence[float] = 1.0,
@@ -429,6 +530,7 @@ class MKIDDetector:
         _check_scaling(resolution_scaling)
         self.resolution_scaling = resolution_scaling
         self.band_edges_nm = _check_band_edges(band_edges_nm, self.band_wavelengths_nm)
+        self.band_widths_nm = _check_band_widths(band_widths_nm, self.band_wavelengths_nm)
         self.dead_time_s = (
             _check_non_negative_finite(dead_time_us, "dead_time_us", "; use 0 for no dead time")
             * 1e-6
@@ -484,6 +586,7 @@ class MKIDDetector:
             self.resolving_power,
             self.reference_wavelength_nm,
             resolution_scaling,
+            self.band_widths_nm,
         )
 
     # ------------------------------------------------------------------ frame model
@@ -626,13 +729,30 @@ class MKIDDetector:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Measured wavelength [nm] and bin index (-1 if outside all bins)."""
         wl_true = self.band_wavelengths_nm[true_band]
-        if math.isinf(self.resolving_power):
-            return wl_true, true_band.astype(np.int64)
+        if self.band_widths_nm is None:
+            if math.isinf(self.resolving_power):
+                return wl_true, true_band.astype(np.int64)
+            r_true = self.resolving_power_per_band[true_band]
+        else:
+            # A flat photon spectrum per nm across the band, as band_confusion_matrix.
+            wl_true = wl_true + self.band_widths_nm[true_band] * (rng.random(wl_true.size) - 0.5)
+            r_true = resolving_power_at(
+                wl_true,
+                self.resolving_power,
+                self.reference_wavelength_nm,
+                self.resolution_scaling,
+            )
+            if math.isinf(self.resolving_power):
+                return self._bin_of(wl_true)
         e_true = HC_EV_NM / wl_true
-        sigma = e_true / (self.resolving_power_per_band[true_band] * _FWHM_PER_SIGMA)
+        sigma = e_true / (r_true * _FWHM_PER_SIGMA)
         e_meas = e_true + sigma * rng.standard_normal(true_band.size)
         with np.errstate(divide="ignore"):
             wl_meas = np.where(e_meas > 0.0, HC_EV_NM / np.maximum(e_meas, 0.0), np.inf)
+        return self._bin_of(wl_meas)
+
+    def _bin_of(self, wl_meas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``wl_meas`` and its bin index (-1 outside all bins; inf: the reddest)."""
         edges = self.band_edges_nm
         band = np.searchsorted(edges, wl_meas, side="right") - 1
         nb = self.n_output_bands

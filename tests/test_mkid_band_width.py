@@ -131,3 +131,20 @@ def test_build_passes_the_configured_widths():
         det.confusion_matrix,
         band_confusion_matrix(CENTRES, None, 30.0, 1000.0, "constant_energy_width", SPACING),
     )
+
+
+def test_photon_list_unchanged_by_widths_that_stay_inside_their_bins():
+    # R = inf and narrow bands: same events, same random stream, with or without widths.
+    photons = np.random.default_rng(3).uniform(0.0, 50.0, size=(5, 2, 3))
+    plain = MKIDDetector((2, 3), CENTRES, 1e-3, dead_time_us=0.0)
+    wide = MKIDDetector((2, 3), CENTRES, 1e-3, dead_time_us=0.0, band_widths_nm=SPACING)
+    a = plain.photon_list(photons, np.random.default_rng(4))
+    b = wide.photon_list(photons, np.random.default_rng(4))
+    assert a.tobytes() == b.tobytes()
+    # A band reaching past its bin edge sends the overlapping fraction across.
+    det = MKIDDetector(
+        (1, 1), [800.0, 1000.0], 1.0, dead_time_us=0.0, band_widths_nm=[400.0, 100.0]
+    )
+    events = det.photon_list(np.array([2e5, 0.0]).reshape(2, 1, 1), np.random.default_rng(6))
+    frac = np.mean(events["band"] == 1)
+    assert abs(frac - 0.25) < 5.0 * math.sqrt(0.25 * 0.75 / events.size)

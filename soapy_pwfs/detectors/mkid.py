@@ -588,6 +588,13 @@ class MKIDDetector:
             resolution_scaling,
             self.band_widths_nm,
         )
+        self._bands_in_own_bins = self.band_widths_nm is None or np.array_equal(
+            band_confusion_matrix(
+                self.band_wavelengths_nm, self.band_edges_nm, math.inf, 1000.0, "constant_R",
+                self.band_widths_nm,
+            ),
+            np.eye(nb),
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ frame model
 
@@ -729,9 +736,12 @@ class MKIDDetector:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Measured wavelength [nm] and bin index (-1 if outside all bins)."""
         wl_true = self.band_wavelengths_nm[true_band]
+        if math.isinf(self.resolving_power) and self._bands_in_own_bins:
+            # Perfect resolution and every band inside its bin: the band is the bin,
+            # and the centre stands for the true wavelength (no draw, so the random
+            # stream is the same with or without widths).
+            return wl_true, true_band.astype(np.int64)
         if self.band_widths_nm is None:
-            if math.isinf(self.resolving_power):
-                return wl_true, true_band.astype(np.int64)
             r_true = self.resolving_power_per_band[true_band]
         else:
             # A flat photon spectrum per nm across the band, as band_confusion_matrix.

@@ -13,6 +13,7 @@ R = inf difference) and one CSV.
 from __future__ import annotations
 
 import csv
+import json
 import math
 import sys
 from pathlib import Path
@@ -24,6 +25,15 @@ from soapy_pwfs.analysis.og_figures import read_results
 #: Largest mismatch [mag] tolerated between the shifted magnitude and the grid value
 #: (the sweeps give the shift to 2 decimals).
 _MAGNITUDE_TOLERANCE = 0.01
+
+
+def read_points(sweep_dir: Path) -> list[dict]:
+    """Every finished point of a sweep folder (``points/*.json``), whatever grid the
+    last resumed call named; ``results.csv`` when there are no point files."""
+    files = sorted((Path(sweep_dir) / "points").glob("*.json"))
+    if not files:
+        return read_results(sweep_dir)
+    return [json.loads(f.read_text()) for f in files]
 
 
 def equal_flux_shift(n_bands: int) -> float:
@@ -40,7 +50,7 @@ def collect(sweeps: dict[str, list[Path]]) -> list[dict]:
     out = []
     for label, dirs in sweeps.items():
         shift = 0.0 if label == "single" else equal_flux_shift(int(label))
-        rows = {r["point_id"]: r for d in dirs for r in read_results(d)}.values()
+        rows = {r["point_id"]: r for d in dirs for r in read_points(d)}.values()
         for r in rows:
             mag = float(r["photometry.magnitude"]) - shift
             rounded = round(mag)
@@ -96,6 +106,7 @@ def write(summary: list[dict], out_dir: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     table = out_dir / "og_nband_contiguous.csv"
     keys = list(summary[0])
     with open(table, "w", newline="") as handle:

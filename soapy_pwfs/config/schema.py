@@ -76,8 +76,9 @@ class WFSConfig:
     )
     bandwidths_nm: tuple[float, ...] | None = spec(
         None,
-        "Width of each band (photometry; bands must not overlap), one for all bands or one "
-        "per band. null: 10% of centre.",
+        "Width of each band, one for all bands or one per band: photometry, and the MKID "
+        "band confusion (photons spread flat per nm across it); bands must not overlap. "
+        "null: 10% of centre.",
         "nm",
         gt=0,
         per_band=True,

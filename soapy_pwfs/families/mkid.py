@@ -9,6 +9,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from soapy_pwfs.config.schema import DetectorConfig, SimulationConfig, spec
+from soapy_pwfs.config.validate import band_widths_nm
 from soapy_pwfs.detectors.mkid import MKIDDetector, resolving_power_at
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.families.checks import frame_time_s, require_finite
@@ -57,10 +58,13 @@ class MKIDMember:
         settings: MKIDDetectorConfig,
         wavelengths_nm: tuple[float, ...],
         frame_time_s: float,
+        band_widths_nm: tuple[float, ...] | None = None,
     ) -> None:
         self.settings = settings
         self.wavelengths_nm = tuple(wavelengths_nm)
         self.frame_time_s = frame_time_s
+        # Bins of finite width: photons near a bin edge are confused (docs/model_choices.md).
+        self.band_widths_nm = None if band_widths_nm is None else tuple(band_widths_nm)
 
     @classmethod
     def from_config(cls, config: SimulationConfig) -> MKIDMember:
@@ -75,7 +79,7 @@ class MKIDMember:
             ("dark_count_rate_hz", "use 0 for no dark counts"),
         ):
             require_finite(f"detector.{key}", getattr(det, key), fix)
-        return cls(det, config.wfs.wavelengths_nm, frame_time_s(config))
+        return cls(det, config.wfs.wavelengths_nm, frame_time_s(config), band_widths_nm(config))
 
     def build(self, shape: tuple[int, int]) -> MKIDDetector:
         """The detector; its static pixel maps are drawn from ``map_seed``."""
@@ -88,6 +92,7 @@ class MKIDMember:
             resolving_power=s.resolving_power,
             reference_wavelength_nm=s.reference_wavelength_nm,
             resolution_scaling=s.resolution_scaling,
+            band_widths_nm=self.band_widths_nm,
             dead_time_us=s.dead_time_us,
             pixel_yield=s.pixel_yield,
             quantum_efficiency=qe[0] if len(set(qe)) == 1 else list(qe),
@@ -99,7 +104,13 @@ class MKIDMember:
 
     def cache_key(self) -> dict[str, Any]:
         """Every setting but photon noise (calibration is noiseless)."""
-        return asdict(self.settings) | {"photon_noise": None}
+        # The widths set the band confusion; "confusion" names its model, so entries
+        # made with the centre-only model (before widths counted) are never reused.
+        return asdict(self.settings) | {
+            "photon_noise": None,
+            "band_widths_nm": self.band_widths_nm,
+            "confusion": "in_band_flat_per_nm",
+        }
 
     @property
     def linear(self) -> bool:

@@ -11,6 +11,10 @@ traceback (``--debug`` shows it). Exit status:
 - 3: results could not be written (full disk, ...); nothing partial is left;
 - 130 / 143: stopped by Ctrl-C (SIGINT) / SIGTERM; a ``run`` still writes its
   finished frames (flagged ``interrupted``), a sweep keeps its finished points.
+
+Each command imports what it needs inside its ``cmd_*`` function: ``--help``, ``info``
+and a bad key answer in a fraction of a second instead of paying for numba, pyfftw,
+matplotlib, dask or Soapy first.
 """
 
 from __future__ import annotations

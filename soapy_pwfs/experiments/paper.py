@@ -35,9 +35,16 @@ from typing import Any
 import numpy as np
 import yaml
 
+from soapy_pwfs.analysis.figures import magnitude_flux_figure
+from soapy_pwfs.analysis.optical_gains import optical_gains, sensitivity_gains
 from soapy_pwfs.cache import atomic_writer
 from soapy_pwfs.config.loader import apply_override, config_from_dict
+from soapy_pwfs.control.integrator import Integrator
+from soapy_pwfs.control.reconstructor import svd_control_matrix
 from soapy_pwfs.errors import ConfigError
+from soapy_pwfs.experiments.sweep import _finished, run_sweep
+from soapy_pwfs.loop import Simulation
+from soapy_pwfs.threads import single_threaded_blas
 
 Report = Callable[[str], None]
 
@@ -245,7 +252,6 @@ def _run_sweep(
     report: Report,
     tables_only: bool = False,
 ):
-    from soapy_pwfs.experiments.sweep import _finished, run_sweep
 
     if tables_only:
         # What the finished points of a running or interrupted sweep say so far.
@@ -292,8 +298,6 @@ def closed_loop_states(sim, frames: int, keep: Callable[[int], bool]):
     where ``keep(k)`` is true (noisy detection as in the loop). The loop itself is
     the package's: same components, same order of operations, one frame of delay.
     """
-    from soapy_pwfs.control.integrator import Integrator
-    from soapy_pwfs.threads import single_threaded_blas
 
     c = sim.components
     cfg = sim.config
@@ -319,8 +323,6 @@ def _run_module(fig: PaperFigure, out: Path, profile: str, report: Report):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from soapy_pwfs.loop import Simulation
 
     after = int(fig.extra.get("frames_closed", 10))
     config = _config_for(fig)
@@ -385,7 +387,6 @@ def _run_module(fig: PaperFigure, out: Path, profile: str, report: Report):
 
 
 def _run_flux(fig: PaperFigure, out: Path, profile: str, report: Report):
-    from soapy_pwfs.analysis.figures import magnitude_flux_figure
 
     config = _config_for(fig)
     mags = fig.x_values or None
@@ -401,10 +402,6 @@ def _run_gains(fig: PaperFigure, out: Path, profile: str, report: Report):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from soapy_pwfs.analysis.optical_gains import optical_gains, sensitivity_gains
-    from soapy_pwfs.control.reconstructor import svd_control_matrix
-    from soapy_pwfs.loop import Simulation
 
     modes = [int(m) for m in fig.extra.get("modes", [16, 305])]
     snapshots = int(fig.extra.get("snapshots", 5))

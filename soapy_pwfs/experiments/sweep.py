@@ -24,12 +24,14 @@ import os
 import re
 import signal
 import threading
+import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from soapy_pwfs._version import __version__
@@ -46,6 +48,7 @@ from soapy_pwfs.config.loader import (
     read_config_mapping,
 )
 from soapy_pwfs.errors import ConfigError
+from soapy_pwfs.loop import Simulation
 from soapy_pwfs.preflight import check_output_dir, check_resources
 
 Report = Callable[[str], None]
@@ -167,12 +170,6 @@ def run_point(base: Mapping[str, Any], point: SweepPoint, frames: int | None, ou
     KeyboardInterrupt
         When the run was stopped (Ctrl-C, SIGTERM): the cut-short point is not written.
     """
-    import time
-
-    import numpy as np
-
-    from soapy_pwfs.loop import Simulation
-
     config = _point_config(base, point, frames)
     t0 = time.perf_counter()
     sim = Simulation(config)
@@ -212,8 +209,6 @@ def _write_point(out_dir: Path, row: dict) -> None:
 
 
 def _write_tables(out_dir: Path, rows: list[dict]) -> None:
-    import numpy as np
-
     if not rows:
         return
     skip = NESTED_KEYS
@@ -326,8 +321,6 @@ def _alive(pid: int) -> bool:
 
 def _watch_parent(sweep_pid: int, parent: int, period_s: float = 0.5) -> None:
     """Portable fallback of PR_SET_PDEATHSIG: exit when reparented or the sweep is gone."""
-    import time
-
     while os.getppid() == parent and _alive(sweep_pid):
         time.sleep(period_s)
     os._exit(1)  # the point in progress is unwritten (writes are atomic renames)

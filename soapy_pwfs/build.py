@@ -255,8 +255,14 @@ def calibrate(
     return interaction
 
 
-def build_atmosphere(config: SimulationConfig, n_phase: int) -> Atmosphere:
-    """Frozen-flow layers on the phase grid, drawn from ``[seed, 1]``."""
+def build_atmosphere(
+    config: SimulationConfig, n_phase: int, step_s: float | None = None
+) -> Atmosphere:
+    """Frozen-flow layers on the phase grid, drawn from ``[seed, 1]``.
+
+    ``step_s`` is the time between reads [s]; default one loop frame. The screens depend
+    only on the seed and the wind, so any step samples the same turbulence.
+    """
     atm = config.atmosphere
     return Atmosphere(
         n_phase,
@@ -264,7 +270,7 @@ def build_atmosphere(config: SimulationConfig, n_phase: int) -> Atmosphere:
         atm.r0_500nm_m,
         atm.L0_m,
         [Layer(lay.fraction, lay.wind_speed_m_s, lay.wind_direction_deg) for lay in atm.layers],
-        1.0 / config.loop.frame_rate_hz,
+        1.0 / config.loop.frame_rate_hz if step_s is None else step_s,
         np.random.default_rng([config.seed, 1]),
         interpolation_order=atm.interpolation_order,
     )

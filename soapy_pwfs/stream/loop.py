@@ -29,7 +29,8 @@ from collections import deque
 
 import numpy as np
 
-from soapy_pwfs.atmosphere import Atmosphere, Layer
+from soapy_pwfs.atmosphere import Atmosphere
+from soapy_pwfs.build import build_atmosphere
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.integrator import Integrator
 from soapy_pwfs.detectors.mkid import PhotonStream
@@ -45,17 +46,7 @@ def stream_atmosphere(config: SimulationConfig, n_phase: int, step_s: float) -> 
     The screens depend only on the seed and the wind, so at ``t = k T`` this
     atmosphere is the frame loop's atmosphere at frame ``k``.
     """
-    atm = config.atmosphere
-    return Atmosphere(
-        n_phase,
-        config.telescope.diameter_m / n_phase,
-        atm.r0_500nm_m,
-        atm.L0_m,
-        [Layer(lay.fraction, lay.wind_speed_m_s, lay.wind_direction_deg) for lay in atm.layers],
-        step_s,
-        np.random.default_rng([config.seed, 1]),
-        interpolation_order=atm.interpolation_order,
-    )
+    return build_atmosphere(config, n_phase, step_s)
 
 
 def run_stream(components, config: SimulationConfig, frames, seed, on_frame):

@@ -11,10 +11,11 @@ import numpy as np
 
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.kernels import KernelSet
+from soapy_pwfs.optics.propagation.base import PropagationMethod
 from soapy_pwfs.optics.propagation.layout import PropagationLayout
 
 
-class DirectPropagation:
+class DirectPropagation(PropagationMethod):
     """Reference tilted-pupil model (returns full-resolution images).
 
     Parameters
@@ -30,8 +31,6 @@ class DirectPropagation:
         Unused (one point at a time).
     """
 
-    binned_while_accumulating = False
-
     def __init__(
         self,
         layout: PropagationLayout,
@@ -39,8 +38,7 @@ class DirectPropagation:
         kernels: KernelSet,
         chunk_bytes: int,
     ) -> None:
-        self.layout = layout
-        self.kernels = kernels
+        super().__init__(layout, backend, kernels, chunk_bytes)
         # The pupil is tilted instead; the mask stays put (one per band).
         mask_y, mask_x = layout.face_masks(shifted=False)
         first = layout.first_point[:-1]

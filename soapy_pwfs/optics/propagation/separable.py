@@ -19,6 +19,7 @@ import numpy as np
 
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.kernels import KernelSet
+from soapy_pwfs.optics.propagation.base import PropagationMethod
 from soapy_pwfs.optics.propagation.layout import PropagationLayout
 
 _POOLS: dict[int, ThreadPoolExecutor] = {}
@@ -123,7 +124,7 @@ def separable_schedule(groups: RowGroups, n_bands: int, n_opd: int, max_items: i
     return chunks
 
 
-class SeparablePropagation:
+class SeparablePropagation(PropagationMethod):
     """Row stage shared by +-theta, column stage per point, on worker threads.
 
     Returns images binned while they accumulate.
@@ -149,10 +150,7 @@ class SeparablePropagation:
         kernels: KernelSet,
         chunk_bytes: int,
     ) -> None:
-        self.layout = layout
-        self.backend = backend
-        self.kernels = kernels
-        self.chunk_bytes = chunk_bytes
+        super().__init__(layout, backend, kernels, chunk_bytes)
         mask_y, mask_x = layout.face_masks(shifted=True)
         self.groups = row_groups(layout, mask_y, mask_x)
         self._schedules: dict[int, list] = {}

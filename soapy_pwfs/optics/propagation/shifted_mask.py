@@ -13,6 +13,7 @@ import numpy as np
 
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.kernels import KernelSet
+from soapy_pwfs.optics.propagation.base import PropagationMethod
 from soapy_pwfs.optics.propagation.layout import PropagationLayout
 
 
@@ -25,7 +26,7 @@ def items_per_chunk(n_items: int, fft_size: int, complex_dtype, chunk_bytes: int
     return math.ceil(n_items / n_chunks)
 
 
-class ShiftedMaskPropagation:
+class ShiftedMaskPropagation(PropagationMethod):
     """The shifted-mask model with 2-D FFTs (returns full-resolution images).
 
     Parameters
@@ -40,8 +41,6 @@ class ShiftedMaskPropagation:
         FFT buffer per batched inverse transform, bytes.
     """
 
-    binned_while_accumulating = False
-
     def __init__(
         self,
         layout: PropagationLayout,
@@ -49,10 +48,7 @@ class ShiftedMaskPropagation:
         kernels: KernelSet,
         chunk_bytes: int,
     ) -> None:
-        self.layout = layout
-        self.backend = backend
-        self.kernels = kernels
-        self.chunk_bytes = chunk_bytes
+        super().__init__(layout, backend, kernels, chunk_bytes)
         self.mask_y, self.mask_x = layout.face_masks(shifted=True)
 
     def propagate(self, opd: np.ndarray, bin_factor: int = 1) -> np.ndarray:

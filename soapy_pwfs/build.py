@@ -20,6 +20,7 @@ import numpy as np
 from soapy_pwfs._version import __version__
 from soapy_pwfs.atmosphere import Atmosphere, Layer
 from soapy_pwfs.cache import DiskCache, WisdomFile, hash_inputs
+from soapy_pwfs.config.derived import wfs_geometry
 from soapy_pwfs.config.dispersion import band_groups, band_pupil_offsets
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.config.validate import config_key
@@ -29,7 +30,7 @@ from soapy_pwfs.dm import ModalDM, make_kl_modes
 from soapy_pwfs.errors import ConfigError, ParameterError
 from soapy_pwfs.families import Detector, detector_member
 from soapy_pwfs.optics.fft import FFTBackend
-from soapy_pwfs.optics.geometry import circular_pupil, make_geometry
+from soapy_pwfs.optics.geometry import circular_pupil
 from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
 from soapy_pwfs.photometry import photons_for
 from soapy_pwfs.science import ScienceCamera
@@ -77,28 +78,20 @@ def build_optics(config: SimulationConfig) -> tuple[np.ndarray, PolychromaticPyr
     """Pupil and polychromatic pyramid."""
     wfs, num = config.wfs, config.numerics
     try:
-        geometry = make_geometry(
-            wfs.detector_pupil_px,
-            wfs.oversampling,
-            wfs.pupil_separation_px,
-            focal_sampling=wfs.focal_sampling,
-        )
+        geometry = wfs_geometry(config)
         pupil = circular_pupil(
             geometry.n_phase, config.telescope.central_obstruction, edge=wfs.pupil_edge
         )
         backend = FFTBackend(
             num.precision, num.threads, num.fft_planner, wisdom=WisdomFile.default(num.precision)
         )
-        points = wfs.modulation_points
-        if points is not None and len(points) == 1:
-            points = points[0]
         pyramid = PolychromaticPyramid(
             wfs.wavelengths_nm,
             config.telescope.diameter_m,
             wfs.modulation_arcsec,
             geometry,
             pupil=pupil,
-            n_modulation_points=points,
+            n_modulation_points=wfs.modulation_points,
             backend=backend,
             method=wfs.method,
             kernels=num.kernels,

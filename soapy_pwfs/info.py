@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 
 from soapy_pwfs.atmosphere import r0_at_wavelength
+from soapy_pwfs.config.derived import wfs_band_modulations, wfs_geometry
 from soapy_pwfs.config.schema import SimulationConfig
-from soapy_pwfs.optics.bands import band_modulations
-from soapy_pwfs.optics.geometry import ARCSEC_RAD, lambda_over_d_rad, make_geometry
+from soapy_pwfs.optics.geometry import ARCSEC_RAD, lambda_over_d_rad
 
 
 def derived_quantities(config: SimulationConfig) -> dict:
@@ -24,25 +24,11 @@ def derived_quantities(config: SimulationConfig) -> dict:
     from soapy_pwfs.photometry import photons_for
 
     wfs = config.wfs
-    geometry = make_geometry(
-        wfs.detector_pupil_px,
-        wfs.oversampling,
-        wfs.pupil_separation_px,
-        focal_sampling=wfs.focal_sampling,
-    )
+    geometry = wfs_geometry(config)
     d = config.telescope.diameter_m
     photons = photons_for(config)
-    points = wfs.modulation_points
     resolving_powers = detector_member(config).resolving_power_per_band(wfs.wavelengths_nm)
-    modulations = band_modulations(
-        wfs.wavelengths_nm,
-        d,
-        wfs.modulation_arcsec,
-        geometry,
-        points,
-        wfs.modulation_spacing_lambda_over_d,
-        require_fit=False,
-    )
+    modulations = wfs_band_modulations(config, geometry)
     bands = []
     for i, (w, band) in enumerate(zip(wfs.wavelengths_nm, modulations, strict=True)):
         bands.append(

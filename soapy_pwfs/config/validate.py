@@ -43,8 +43,7 @@ def band_widths_nm(config: SimulationConfig) -> tuple[float, ...]:
 
 def validate(config: SimulationConfig) -> None:
     """Raise :class:`ConfigError` for any inconsistent combination of keys."""
-    from soapy_pwfs.optics.bands import band_modulations
-    from soapy_pwfs.optics.geometry import make_geometry
+    from soapy_pwfs.config.derived import wfs_band_modulations, wfs_geometry
 
     wfs = config.wfs
     waves = wfs.wavelengths_nm
@@ -69,17 +68,12 @@ def validate(config: SimulationConfig) -> None:
             raise ConfigError("wfs.bandwidths_nm", f"width {dw:g} nm of band {w:g} nm reaches 0 nm")
 
     try:
-        geometry = make_geometry(
-            wfs.detector_pupil_px,
-            wfs.oversampling,
-            wfs.pupil_separation_px,
-            focal_sampling=wfs.focal_sampling,
-        )
+        geometry = wfs_geometry(config)
     except ParameterError as exc:
         raise ConfigError(config_key(exc.parameter), exc.reason) from None
 
     try:  # the modulation circle of every band must fit the focal field
-        band_modulations(waves, config.telescope.diameter_m, wfs.modulation_arcsec, geometry)
+        wfs_band_modulations(config, geometry, require_fit=True)
     except ParameterError as exc:
         raise ConfigError(config_key(exc.parameter), exc.reason) from None
 

@@ -22,6 +22,7 @@ from typing import ClassVar, Protocol
 
 import numpy as np
 
+from soapy_pwfs.config.derived import wfs_band_modulations
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError
 
@@ -363,27 +364,7 @@ def uses_stream(config: SimulationConfig) -> bool:
 
 def modulation_points_per_band(config: SimulationConfig) -> list[int]:
     """Points on the modulation circle of each band, as the optics will build them."""
-    from soapy_pwfs.optics.bands import band_modulations
-    from soapy_pwfs.optics.geometry import make_geometry
-
-    wfs = config.wfs
-    geometry = make_geometry(
-        wfs.detector_pupil_px,
-        wfs.oversampling,
-        wfs.pupil_separation_px,
-        focal_sampling=wfs.focal_sampling,
-    )
-    points = wfs.modulation_points
-    bands = band_modulations(
-        wfs.wavelengths_nm,
-        config.telescope.diameter_m,
-        wfs.modulation_arcsec,
-        geometry,
-        points[0] if points is not None and len(points) == 1 else points,
-        wfs.modulation_spacing_lambda_over_d,
-        require_fit=False,
-    )
-    return [b.n_modulation_points for b in bands]
+    return [b.n_modulation_points for b in wfs_band_modulations(config)]
 
 
 def validate_frame_builder(config: SimulationConfig) -> None:

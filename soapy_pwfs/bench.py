@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from soapy_pwfs.build import build_detector, build_optics, photons_for
+from soapy_pwfs.build import build_detector, build_optics
 from soapy_pwfs.cache import WisdomFile, atomic_write_text
 from soapy_pwfs.config import load_config
 from soapy_pwfs.control.schemes import make_scheme
@@ -52,6 +52,7 @@ from soapy_pwfs.loop import Simulation
 from soapy_pwfs.optics import PolychromaticPyramid, make_geometry
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.submodulation import SubModulatedPyramid
+from soapy_pwfs.photometry import photons_for
 from soapy_pwfs.sensor import PyramidSensor
 from soapy_pwfs.stream.builders import FixedExposureBuilder
 from soapy_pwfs.stream.loop import stream_atmosphere

@@ -12,9 +12,9 @@ traceback (``--debug`` shows it). Exit status:
 - 130 / 143: stopped by Ctrl-C (SIGINT) / SIGTERM; a ``run`` still writes its
   finished frames (flagged ``interrupted``), a sweep keeps its finished points.
 
-Each command imports what it needs inside its ``cmd_*`` function: ``--help``, ``info``
-and a bad key answer in a fraction of a second instead of paying for numba, pyfftw,
-matplotlib, dask or Soapy first.
+Each command imports what it needs inside its ``cmd_*`` function, so ``--help`` answers
+at once and no command pays for what it does not use (the simulation and its FFT
+plans, matplotlib, dask, Soapy).
 """
 
 from __future__ import annotations

@@ -13,7 +13,9 @@ Steps 3, 5 (the atmosphere) and the modal telemetry do not depend on the measure
 they run on two side threads (:class:`_SideWork`) while the sensor detects and the
 loop reconstructs, and the next DM shape is computed before the loop waits for them.
 The work and its order on each object are those of a serial loop, so the results are
-bit-identical to it.
+bit-identical to it; only the true-mode telemetry, projected in blocks of
+``TRUE_MODE_BLOCK_FRAMES`` frames, differs from a per-frame projection by float32
+rounding (it is recorded, never fed back).
 """
 
 from __future__ import annotations
@@ -153,8 +155,10 @@ class Simulation:
         except KeyboardInterrupt:
             # Finished frames are kept: the caller writes what was done.
             interrupted = True
-        finally:
-            side.shutdown()
+        except BaseException:
+            side.shutdown(check=False)  # the loop's own error is the one to report
+            raise
+        side.shutdown(check=not interrupted)
         elapsed = time.perf_counter() - start
         return LoopResult(
             strehl=np.array(c.science.strehl_history),
@@ -346,13 +350,17 @@ class _SideWork:
                 pending.append(future)
         self._telemetry = pending
 
-    def shutdown(self) -> None:
-        """Let submitted work finish (an interrupted frame's, too) and stop the threads."""
+    def shutdown(self, check: bool = True) -> None:
+        """Let submitted work finish (an interrupted frame's, too) and stop the threads.
+
+        ``check``: re-raise an error of the telemetry work (off while another error or
+        an interruption is being handled, so that neither is replaced by it)."""
         if self.telemetry.truth is not None:
             self.submit_telemetry(self.telemetry.truth.flush)
         self._science_thread.shutdown(wait=True)
         self._other_thread.shutdown(wait=True)
-        self._check_telemetry(wait=True)
+        if check:
+            self._check_telemetry(wait=True)
 
 
 def _next_turbulence(atmosphere) -> np.ndarray:

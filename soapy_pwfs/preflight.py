@@ -71,8 +71,8 @@ def check_resources(config: SimulationConfig, memory_bytes: int | None = None) -
 def expected_detected_photons(config: SimulationConfig) -> np.ndarray:
     """Mean detected photons per frame in each band (flux times quantum efficiency)."""
     # The CLI imports preflight at start-up (every command checks its paths first);
-    # build pulls in the whole simulation (numba kernels, pyfftw), needed only here.
-    from soapy_pwfs.build import photons_for
+    # photometry pulls in aotools (and scipy), needed only here.
+    from soapy_pwfs.photometry import photons_for
 
     photons = photons_for(config)
     qe = np.asarray(config.detector.quantum_efficiency, dtype=float)

@@ -34,7 +34,7 @@ from __future__ import annotations
 import difflib
 import math
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -334,6 +334,12 @@ def _check_unsupported(wfs_config, raw: Mapping[str, Any], label: str) -> None:
         )
 
 
+def _band_widths_nm(settings: Mapping[str, Any], waves: Sequence[float]) -> list[float]:
+    """One width per band [nm] (photometry and MKID band confusion); default 10 %."""
+    widths = _as_list(settings["bandwidths_nm"]) or [0.1 * w for w in waves]
+    return widths * len(waves) if len(widths) == 1 else widths
+
+
 def _as_list(value: Any) -> list:
     if value is None:
         return []
@@ -481,6 +487,7 @@ class PolychromaticPyramid(_SoapyWFS):
                 resolving_power=float(s["resolving_power"]),
                 reference_wavelength_nm=float(s["reference_wavelength_nm"]),
                 resolution_scaling=str(s["resolution_scaling"]),
+                band_widths_nm=_band_widths_nm(s, waves),
                 dead_time_us=float(s["dead_time_us"]),
                 pixel_yield=float(s["pixel_yield"]),
                 quantum_efficiency=qe,
@@ -539,9 +546,7 @@ class PolychromaticPyramid(_SoapyWFS):
                     f"needs one value >= 0 per band ({len(waves)}) (got {override})",
                 )
             return np.asarray(override, dtype=float)
-        widths = _as_list(s["bandwidths_nm"]) or [0.1 * w for w in waves]
-        if len(widths) == 1:
-            widths = widths * len(waves)
+        widths = _band_widths_nm(s, waves)
         tel = self.soapy_config.tel
         return photons_per_frame(
             float(self.config.GSMag),

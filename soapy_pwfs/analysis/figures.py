@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from soapy_pwfs.cache import atomic_writer
+from soapy_pwfs.photometry import photons_for
 
 
 def _save(fig, path: Path) -> None:
@@ -154,8 +155,6 @@ def magnitude_flux_figure(config, out_dir: Path, magnitudes=None) -> list[Path]:
     ``magnitude_flux.png``.
     """
     from dataclasses import replace
-
-    from soapy_pwfs.build import photons_for
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

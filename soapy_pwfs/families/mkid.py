@@ -106,11 +106,15 @@ class MKIDMember:
         """Every setting but photon noise (calibration is noiseless)."""
         # The widths set the band confusion; "confusion" names its model, so entries
         # made with the centre-only model (before widths counted) are never reused.
-        return asdict(self.settings) | {
+        key = asdict(self.settings) | {
             "photon_noise": None,
             "band_widths_nm": self.band_widths_nm,
             "confusion": "in_band_flat_per_nm",
         }
+        if not self.linear:
+            # Dead time and false counts act per frame: the frame time shapes the matrix.
+            key["frame_time_s"] = self.frame_time_s
+        return key
 
     @property
     def linear(self) -> bool:

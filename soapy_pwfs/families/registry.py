@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import difflib
 import importlib
+import threading
 from collections.abc import Callable, Iterator
 from typing import Any, TypeVar
 
@@ -32,6 +33,8 @@ BUILTIN_MEMBERS = (
 )
 
 _loaded = False
+# Reentrant: a member's import may itself ask for the registries.
+_loading = threading.RLock()
 
 
 def load_builtin_members() -> None:
@@ -39,9 +42,12 @@ def load_builtin_members() -> None:
     global _loaded
     if _loaded:
         return
-    _loaded = True
-    for name in BUILTIN_MEMBERS:
-        importlib.import_module(name)
+    with _loading:
+        if _loaded:
+            return
+        for name in BUILTIN_MEMBERS:
+            importlib.import_module(name)
+        _loaded = True
 
 
 class Registry:

@@ -25,6 +25,7 @@ import numpy as np
 from soapy_pwfs.config.derived import wfs_band_modulations
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError
+from soapy_pwfs.photometry import photons_for
 
 
 @dataclass
@@ -402,7 +403,6 @@ def frame_builder_warnings(config: SimulationConfig) -> list[str]:
     fb = config.frame_builder
     if fb.type != "fixed_count" or fb.fixed_count.whole_cycles:
         return []
-    from soapy_pwfs.build import photons_for
 
     qe = np.resize(np.asarray(config.detector.quantum_efficiency), len(config.wfs.wavelengths_nm))
     per_cycle = float(np.sum(photons_for(config) * qe))

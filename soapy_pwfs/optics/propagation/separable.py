@@ -12,6 +12,7 @@ parallel too.
 
 from __future__ import annotations
 
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -23,16 +24,18 @@ from soapy_pwfs.optics.propagation.base import PropagationMethod
 from soapy_pwfs.optics.propagation.layout import PropagationLayout
 
 _POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOLS_LOCK = threading.Lock()
 
 
 def shared_pool(n_workers: int) -> ThreadPoolExecutor:
     """One thread pool per worker count for the whole process (threads idle cheaply;
     a pool per sensor would leave threads behind in long sweeps)."""
-    pool = _POOLS.get(n_workers)
-    if pool is None:
-        pool = _POOLS[n_workers] = ThreadPoolExecutor(
-            max_workers=n_workers, thread_name_prefix="soapy_pwfs-fft"
-        )
+    with _POOLS_LOCK:  # two sensors built at once must not make two pools
+        pool = _POOLS.get(n_workers)
+        if pool is None:
+            pool = _POOLS[n_workers] = ThreadPoolExecutor(
+                max_workers=n_workers, thread_name_prefix="soapy_pwfs-fft"
+            )
     return pool
 
 

@@ -277,6 +277,22 @@ def test_the_calibration_key_asks_the_band_reduction():
     assert reduction({"band_reduction": "summed", "reconstructor": "weighted"}) == ["summed"]
 
 
+def test_the_frame_time_enters_the_calibration_key_only_when_counts_are_not_linear():
+    """Dead time acts per frame: the matrix of a non-linear MKID depends on the frame
+    time even at a fixed photons-per-frame, so a cached one must not be reused."""
+    photons = np.array([1.0e4])
+
+    def key(detector, rate_hz):
+        cfg = config_from_dict(small(detector=detector, loop={"frame_rate_hz": rate_hz}))
+        return calibration_inputs(cfg, photons)
+
+    linear = {"type": "mkid", "dead_time_us": 0.0}
+    dead = {"type": "mkid", "dead_time_us": 10.0}
+    assert key(linear, 1000.0) == key(linear, 500.0)
+    assert key(dead, 1000.0) != key(dead, 500.0)
+    assert key(dead, 1000.0) == key(dead, 1000.0)
+
+
 # --- one detector section, each type owning its keys
 
 

@@ -14,7 +14,7 @@ for n in 1 2; do
   .venv/bin/dask scheduler --port 8786$n --no-dashboard > runs/dask_scaling/sched$n.log 2>&1 &
   S=$!; sleep 4
   W=()
-  for i in $(seq $n); do .venv/bin/dask worker tcp://127.0.0.1:8786$n --nthreads 1 --nworkers 1 --no-dashboard > runs/dask_scaling/w$n_$i.log 2>&1 & W+=($!); done
+  for i in $(seq $n); do .venv/bin/dask worker tcp://127.0.0.1:8786$n --nthreads 1 --nworkers 1 --no-dashboard > runs/dask_scaling/w${n}_$i.log 2>&1 & W+=($!); done
   sleep 8
   t0=$(date +%s.%N); .venv/bin/soapy_pwfs sweep $ARGS $SET --scheduler tcp://127.0.0.1:8786$n --out runs/dask_scaling/dask$n > runs/dask_scaling/dask$n.log 2>&1; rc=$?; t1=$(date +%s.%N)
   echo "dask $n workers rc=$rc $(echo "$t1-$t0" | bc) s"

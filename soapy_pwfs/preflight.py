@@ -17,6 +17,7 @@ import numpy as np
 from soapy_pwfs.cache import probe_writable
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError
+from soapy_pwfs.families import detector_member
 
 #: Detected photons per frame below which a warning says most frames will be empty.
 LOW_SIGNAL_PHOTONS = 1.0
@@ -85,10 +86,7 @@ def flux_warnings(config: SimulationConfig) -> list[str]:
     total = float(detected.sum())
     if total >= LOW_SIGNAL_PHOTONS:
         return []
-    det = config.detector
-    background = (
-        getattr(det, "dark_count_rate_hz", 0) > 0 or getattr(det, "hot_pixel_fraction", 0) > 0
-    )
+    background = detector_member(config).has_background
     source = (
         "photometry.photons_per_frame"
         if config.photometry.photons_per_frame is not None

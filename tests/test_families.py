@@ -108,6 +108,10 @@ class GainMember:
     def linear(self) -> bool:
         return True
 
+    @property
+    def has_background(self) -> bool:
+        return False
+
     def resolving_power_per_band(self, wavelengths_nm):
         return None
 
@@ -365,3 +369,17 @@ def test_one_value_lists_are_repeated_per_band_at_load():
         {"wfs": {"wavelengths_nm": [800.0, 1700.0]}, "detector": {"quantum_efficiency": [1, 1, 1]}}
     )
     assert err.key == "detector.quantum_efficiency" and "2 bands" in str(err)
+
+
+def test_the_no_signal_warning_asks_the_member_about_background():
+    """Dark counts drive a starless loop: the warning says so only when the member has them."""
+    from soapy_pwfs.preflight import flux_warnings
+
+    def warning(detector):
+        cfg = config_from_dict(small(detector=detector, photometry={"magnitude": 30.0}))
+        (line,) = flux_warnings(cfg)
+        return line
+
+    assert "dark and hot-pixel" in warning({"type": "mkid", "dark_count_rate_hz": 100.0})
+    assert "dark and hot-pixel" not in warning({"type": "mkid"})
+    assert "dark and hot-pixel" not in warning({"type": "ccd"})

@@ -67,6 +67,11 @@ class CCDMember:
         """Charge is proportional to flux (read noise is zero-mean)."""
         return True
 
+    @property
+    def has_background(self) -> bool:
+        """No dark current is modelled: a CCD frame without light is read noise only."""
+        return False
+
     def resolving_power_per_band(self, wavelengths_nm: tuple[float, ...]) -> None:
         """A CCD has no energy resolution."""
         return None

@@ -122,6 +122,12 @@ class MKIDMember:
         s = self.settings
         return s.dead_time_us == 0 and s.dark_count_rate_hz == 0 and s.hot_pixel_fraction == 0
 
+    @property
+    def has_background(self) -> bool:
+        """Counts without light: dark counts or hot pixels."""
+        s = self.settings
+        return s.dark_count_rate_hz > 0 or s.hot_pixel_fraction > 0
+
     def resolving_power_per_band(self, wavelengths_nm: tuple[float, ...]) -> list[float]:
         """R at each band centre."""
         s = self.settings

@@ -61,6 +61,11 @@ class DetectorMember(Protocol):
         """True when counts are proportional to flux (then calibration ignores flux)."""
         ...
 
+    @property
+    def has_background(self) -> bool:
+        """True when the detector counts without light (dark counts, hot pixels)."""
+        ...
+
     def resolving_power_per_band(self, wavelengths_nm: tuple[float, ...]) -> list | None:
         """Energy resolution R per band, or None for a detector without one."""
         ...

@@ -299,6 +299,7 @@ def cmd_sweep(args) -> int:
         scheduler=args.scheduler,
         progress=lambda line: print(line, file=sys.stderr),
         overrides=_parse_overrides(args.set),
+        store=args.store,
     )
     if not args.no_figures:
         from soapy_pwfs.analysis.sweep_figures import plot_sweep
@@ -321,6 +322,8 @@ def cmd_paper(args) -> int:
         scheduler=args.scheduler,
         progress=lambda line: print(line, file=sys.stderr),
         tables_only=args.tables_only,
+        store=args.store,
+        only_variants=[v.strip() for v in args.variants.split(",")] if args.variants else None,
     )
     for path in paths:
         print(f"wrote {path}")
@@ -543,6 +546,11 @@ def _add_sweep_command(sub, common: argparse.ArgumentParser) -> None:
         default="serial",
         help="serial, processes, or a Dask scheduler address (tcp://host:8786)",
     )
+    p.add_argument(
+        "--store",
+        help="folder of finished runs shared between sweeps: a run with the same resolved "
+        "configuration is taken from it instead of run again",
+    )
     p.set_defaults(func=cmd_sweep)
 
 
@@ -566,6 +574,17 @@ def _add_paper_command(sub, common: argparse.ArgumentParser) -> None:
         "--tables-only",
         action="store_true",
         help="sweeps: table and figure of the finished runs so far, running nothing",
+    )
+    p.add_argument(
+        "--store",
+        help="folder of finished runs shared between the figures (default: store/ beside "
+        "the figure's folder, runs/paper/store)",
+    )
+    p.add_argument(
+        "--variants",
+        metavar="A,B,...",
+        help="sweeps: only these curves of the profile (e.g. to split a campaign between "
+        "processes or machines that share the store)",
     )
     p.set_defaults(func=cmd_paper)
 

@@ -130,6 +130,13 @@ class ScienceCamera:
             return np.zeros_like(self._long_exposure_fft_order)
         return self.long_exposure_sum / self.long_frames / self._peak
 
+    def strehl_of_sum(self, psf_sum: np.ndarray, frames: int) -> float:
+        """Strehl of the mean of ``frames`` PSFs whose sum is ``psf_sum`` (any order:
+        the peak does not depend on where the zero frequency sits); NaN for none."""
+        if frames <= 0:
+            return float("nan")
+        return float(psf_sum.max()) / frames / self._peak
+
     @property
     def long_exposure_strehl(self) -> float:
         """Peak of the long-exposure PSF relative to the perfect one (NaN before data)."""

@@ -66,12 +66,49 @@ def test_bad_profile_and_kind_are_one_line_errors(tmp_path):
     assert "kind" in str(err.value)
 
 
-def test_photon_share_splits_the_total_between_bands():
-    fig = load_paper_figure(ROOT / "conf/paper/fig5_strehl_vs_photons.yaml", "quick")
-    v = sweep_variants(fig)
-    x = fig.x_values[0]
-    assert v[f"single-500@{x:g}"]["photometry.photons_per_frame"] == [x]
-    assert v[f"combined@{x:g}"]["photometry.photons_per_frame"] == [x / 2]
+def test_photon_share_splits_the_total_between_bands(tmp_path):
+    definition = tmp_path / "photons.yaml"
+    definition.write_text(
+        "kind: sweep\nconfig: " + str(ROOT / "conf/mkid_500_1700.yaml") + "\n"
+        "x: {key: photometry.photons_per_frame}\n"
+        "variants:\n  single-500: {control.scheme: single}\n"
+        "  combined: {control.scheme: combined, photon_share: 0.5}\n"
+        "profiles:\n  quick: {x: [2000]}\n"
+    )
+    v = sweep_variants(load_paper_figure(definition, "quick"))
+    assert v["single-500@2000"]["photometry.photons_per_frame"] == [2000]
+    assert v["combined@2000"]["photometry.photons_per_frame"] == [1000]
+
+
+def test_figure5_is_figure6_on_a_photon_axis_and_costs_nothing_after_3_and_6(tmp_path):
+    """Figures 3 and 6 (quick) make every run of figure 5 (quick): it runs nothing, and
+    its table puts a two-band scheme at twice the photons of one band."""
+    store = tmp_path / "store"
+    for name in ("fig3_strehl_vs_magnitude", "fig6_strehl_vs_magnitude_schemes"):
+        run_paper_figure(
+            ROOT / f"conf/paper/{name}.yaml",
+            "quick",
+            out=tmp_path / name,
+            overrides=TINY,
+            store=store,
+        )
+    lines: list[str] = []
+    fig5 = ROOT / "conf/paper/fig5_strehl_vs_photons.yaml"
+    paths = run_paper_figure(
+        fig5,
+        "quick",
+        out=tmp_path / "fig5",
+        overrides=TINY,
+        store=store,
+        progress=lines.append,
+    )
+    assert any("0 to run" in line for line in lines), lines
+    with open(paths[0]) as handle:
+        rows = {(r["curve"], float(r["x"])): r for r in csv.DictReader(handle)}
+    one = float(rows[("single-500", 12.0)]["photons_per_frame_total"])
+    two = float(rows[("combined", 12.0)]["photons_per_frame_total"])
+    assert two == pytest.approx(2 * one, rel=1e-3)
+    assert load_paper_figure(fig5, "quick").x_plot == "photons_total"
 
 
 def test_quick_strehl_vs_magnitude_sweep_at_tiny_size(tmp_path):

@@ -296,3 +296,59 @@ def test_sigterm_ends_a_process_sweep_and_its_workers(tmp_path):
     alive = {pid for pid in workers if os.path.exists(f"/proc/{pid}") and _state(pid) != "Z"}
     assert not alive
     assert list((tmp_path / "s" / "points").iterdir()) == []
+
+
+def test_sweeps_sharing_a_store_run_each_configuration_once(tmp_path):
+    """Two sweeps that name the same runs differently (another variant name, a key set
+    to its default) take each other's finished runs from the store; another setting is
+    a new run."""
+    cfg, store = _base(tmp_path), tmp_path / "store"
+    grid = {"photometry.magnitude": [6.0, 14.0]}
+    first = run_sweep(cfg, grid, seeds=1, out_dir=tmp_path / "a", variants={"x": {}}, store=store)
+    assert len(list(store.glob("*.json"))) == 2
+    lines: list[str] = []
+    same = {"y": {"control.gain": 0.6}}  # the base file's gain: the same configuration
+    second = run_sweep(
+        cfg,
+        grid,
+        seeds=1,
+        out_dir=tmp_path / "b",
+        variants=same,
+        store=store,
+        progress=lines.append,
+    )
+    assert "2 already done, 2 of them from the store" in lines[0] and "0 to run" in lines[0]
+    by_mag = lambda rows: {r["photometry.magnitude"]: r for r in rows}  # noqa: E731
+    for mag, row in by_mag(second).items():
+        assert row["variant"] == "y"  # this sweep's labels, the stored results
+        assert row["long_exposure_strehl"] == by_mag(first)[mag]["long_exposure_strehl"]
+    # the relabelled rows are this sweep's own points now: a resume needs no store
+    lines.clear()
+    run_sweep(cfg, grid, seeds=1, out_dir=tmp_path / "b", variants=same, progress=lines.append)
+    assert "2 already done, 0 to run" in lines[0]
+    lines.clear()
+    other = {"z": {"control.gain": 0.3}}
+    run_sweep(
+        cfg,
+        grid,
+        seeds=1,
+        out_dir=tmp_path / "c",
+        variants=other,
+        store=store,
+        progress=lines.append,
+    )
+    assert "0 already done, 2 to run" in lines[0]
+    assert len(list(store.glob("*.json"))) == 4
+
+
+def test_the_half_run_exposures_add_up_to_the_whole_run(tmp_path):
+    """The two halves' long exposures are the whole run's, split: their frame-weighted
+    Strehl is the whole run's (the PSF peak sits at the centre in both halves)."""
+    cfg = _base(tmp_path, frames=40)
+    (row,) = run_sweep(cfg, {}, seeds=1, out_dir=tmp_path / "s")
+    first, second = row["long_exposure_strehl_halves"]
+    after_burn_in = 40 - 2
+    n1 = after_burn_in // 2
+    whole = (n1 * first + (after_burn_in - n1) * second) / after_burn_in
+    assert abs(whole - row["long_exposure_strehl"]) < 1e-9
+    assert first != second  # two different stretches of turbulence

@@ -22,7 +22,12 @@ profiles:
     frames: 300
     burn_in_frames: 100
   full:
-    x: [6, 8, 9, 10, 11, 11.5, 12, 12.5, 13, 13.5, 14, 15]
+    # The magnitudes of figures 5 and 6: their single-band runs are these 0.08" runs
+    # (same fingerprint), taken from the shared store instead of run again.
+    x: [8, 12, 14, 10, 13, 15, 11, 12.5, 13.5, 14.5]  # coarse to fine: a campaign cut short still spans the range
     seeds: 4
-    frames: 2000
+    # 1000 frames after burn-in: the long exposure is then within 0.005 of a 3000-frame
+    # one (benchmarks/long_exposure_convergence.py; docs/reproducing_the_paper.md), and
+    # each run records its two halves' Strehl to show it.
+    frames: 1200
     burn_in_frames: 200

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import csv
 import json
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,7 +42,16 @@ from soapy_pwfs.config.loader import apply_override, config_from_dict
 from soapy_pwfs.control.integrator import Integrator
 from soapy_pwfs.control.reconstructor import svd_control_matrix
 from soapy_pwfs.errors import ConfigError
-from soapy_pwfs.experiments.sweep import _finished, run_sweep
+from soapy_pwfs.experiments.sweep import (
+    _finished,
+    _point_config,
+    _relabel,
+    _seed_list,
+    _store_rows,
+    expand_grid,
+    fingerprint,
+    run_sweep,
+)
 from soapy_pwfs.loop import Simulation
 from soapy_pwfs.threads import single_threaded_blas
 
@@ -50,6 +59,10 @@ Report = Callable[[str], None]
 
 KINDS = ("sweep", "module", "flux", "gains")
 PROFILE_KEYS = {"x", "seeds", "frames", "set", "variants", "burn_in_frames"}
+#: What a sweep figure's horizontal axis shows: the swept value itself, or the total
+#: photons per frame over the sensing bands (a sweep over magnitude plotted against
+#: flux: the paper's figure 5 is its figure 6's runs on a photon axis).
+PLOT_AXES = {"x": "x", "photons_total": "photons_per_frame_total"}
 
 
 @dataclass(frozen=True)
@@ -66,6 +79,7 @@ class PaperFigure:
     x_label: str = ""
     x_log: bool = False
     x_values: tuple[float, ...] = ()
+    x_plot: str = "x"
     variants: dict[str, dict[str, Any]] = field(default_factory=dict)
     seeds: int = 1
     frames: int | None = None
@@ -77,7 +91,10 @@ def _err(path: Path, key: str, reason: str) -> ConfigError:
 
 
 def load_paper_figure(
-    path: str | Path, profile: str = "quick", overrides: Mapping[str, Any] | None = None
+    path: str | Path,
+    profile: str = "quick",
+    overrides: Mapping[str, Any] | None = None,
+    only_variants: Sequence[str] | None = None,
 ) -> PaperFigure:
     """Read a paper definition and resolve one profile.
 
@@ -90,6 +107,9 @@ def load_paper_figure(
     overrides : mapping, optional
         Dotted configuration keys applied after the file's own ``set`` (e.g. to shrink
         a run for a test).
+    only_variants : sequence of str, optional
+        Run only these of the profile's curves (``--variants``: e.g. to share a
+        campaign between two processes or machines).
 
     Raises
     ------
@@ -119,10 +139,20 @@ def load_paper_figure(
     missing = [v for v in chosen if v not in all_variants]
     if missing:
         raise _err(path, f"profiles.{profile}.variants", f"not defined: {missing}")
+    if only_variants:
+        absent = [v for v in only_variants if v not in chosen]
+        if absent:
+            raise ConfigError(
+                "--variants", f"{absent} are not curves of {path.name} ({profile}): {chosen}"
+            )
+        chosen = [v for v in chosen if v in only_variants]
     x = spec.get("x") or {}
     x_values = tuple(float(v) for v in prof.get("x", x.get("values", ())))
     if kind == "sweep" and (not x.get("key") or not x_values):
         raise _err(path, "x", "a sweep needs x.key and x values (x.values or profiles.*.x)")
+    x_plot = str(x.get("plot", "x"))
+    if x_plot not in PLOT_AXES:
+        raise _err(path, "x.plot", f"must be one of {list(PLOT_AXES)} (got {x_plot!r})")
     extra = {k: v for k, v in spec.items() if k not in {"set", "profiles", "variants", "x"}}
     if "burn_in_frames" in prof and "loop.burn_in_frames" not in (overrides or {}):
         merged["loop.burn_in_frames"] = prof["burn_in_frames"]
@@ -140,6 +170,7 @@ def load_paper_figure(
         x_label=str(x.get("label", x.get("key", ""))),
         x_log=bool(x.get("log", False)),
         x_values=x_values,
+        x_plot=x_plot,
         variants={v: dict(all_variants[v] or {}) for v in chosen},
         seeds=int(prof.get("seeds", 1)),
         frames=frames,
@@ -186,6 +217,8 @@ def sweep_table(rows: list[dict]) -> list[dict]:
     for (curve, x), members in sorted(groups.items()):
         s = np.array([m["long_exposure_strehl"] for m in members])
         photons = [float(p) for p in members[0]["photons_per_frame"]]
+        halves = [m.get("long_exposure_strehl_halves") for m in members]
+        half_diff = [abs(h[1] - h[0]) for h in halves if h]
         table.append(
             {
                 "curve": curve,
@@ -202,7 +235,11 @@ def sweep_table(rows: list[dict]) -> list[dict]:
                     float(np.mean([m.get("residual_rms_nm_last10pct", np.nan) for m in members])),
                     2,
                 ),
+                "strehl_halves_absdiff_mean": (
+                    round(float(np.mean(half_diff)), 5) if half_diff else ""
+                ),
                 "photons_per_frame_per_band": ";".join(f"{p:.4g}" for p in photons),
+                "photons_per_frame_total": float(f"{sum(photons):.4g}"),
                 "frames": members[0].get("frames"),
                 "seconds_per_frame": round(
                     float(np.mean([m["seconds_per_frame"] for m in members])), 5
@@ -219,9 +256,10 @@ def _plot_sweep(fig: PaperFigure, table: list[dict], png: Path, profile: str) ->
     import matplotlib.pyplot as plt
 
     f, ax = plt.subplots(figsize=(6.4, 4.2))
+    column = PLOT_AXES[fig.x_plot]
     for curve in dict.fromkeys(r["curve"] for r in table):
         rows = [r for r in table if r["curve"] == curve]
-        x = np.array([r["x"] for r in rows])
+        x = np.array([r[column] for r in rows])
         y = np.array([r["strehl_mean"] for r in rows])
         lo = y - np.array([r["strehl_min"] for r in rows])
         hi = np.array([r["strehl_max"] for r in rows]) - y
@@ -244,6 +282,39 @@ def _plot_sweep(fig: PaperFigure, table: list[dict], png: Path, profile: str) ->
     plt.close(f)
 
 
+def paper_sweep_points(fig: PaperFigure) -> dict[str, tuple[str, Any]]:
+    """Every run of a sweep figure: fingerprint -> (curve, resolved configuration).
+
+    Two definitions whose runs have the same fingerprint share them through the store
+    (:func:`run_paper_figure`); this is how the cost of a campaign is counted.
+    """
+    base = _base_dict(fig)
+    points = expand_grid({}, sweep_variants(fig), _seed_list(base, fig.seeds))
+    out = {}
+    for point in points:
+        config = _point_config(base, point, fig.frames)
+        curve = str(dict(point.labels)["variant"]).rpartition("@")[0]
+        out[fingerprint(config)] = (curve, config)
+    return out
+
+
+def finished_rows(fig: PaperFigure, sweep_dir: Path, store: Path | None) -> list[dict]:
+    """The finished runs of a sweep figure, from its folder or else the shared store."""
+    base = _base_dict(fig)
+    points = expand_grid({}, sweep_variants(fig), _seed_list(base, fig.seeds))
+    here = _finished(sweep_dir)
+    shared = _store_rows(store, lambda line: None) if store is not None else {}
+    rows = []
+    for point in points:
+        fp = fingerprint(_point_config(base, point, fig.frames))
+        row = here.get(point.point_id)
+        if row is not None and row.get("fingerprint") == fp:
+            rows.append(row)
+        elif fp in shared:
+            rows.append(_relabel(shared[fp], point))
+    return rows
+
+
 def _run_sweep(
     fig: PaperFigure,
     out: Path,
@@ -251,15 +322,15 @@ def _run_sweep(
     scheduler: str,
     report: Report,
     tables_only: bool = False,
+    store: Path | None = None,
 ):
 
     if tables_only:
         # What the finished points of a running or interrupted sweep say so far.
-        wanted = set(sweep_variants(fig))
-        rows = [r for r in _finished(out / "sweep").values() if r.get("variant") in wanted]
+        rows = finished_rows(fig, out / "sweep", store)
         if not rows:
             raise ConfigError(str(out), "no finished point yet: run the figure first")
-        report(f"{len(rows)} finished runs of {len(wanted) * fig.seeds}")
+        report(f"{len(rows)} finished runs of {len(sweep_variants(fig)) * fig.seeds}")
         table = sweep_table(rows)
         _write_csv(out / "table.csv", table)
         _plot_sweep(fig, table, out / "figure.png", profile)
@@ -275,6 +346,7 @@ def _run_sweep(
         variants=sweep_variants(fig),
         scheduler=scheduler,
         progress=report,
+        store=store,
     )
     table = sweep_table(rows)
     _write_csv(out / "table.csv", table)
@@ -489,15 +561,19 @@ def run_paper_figure(
     scheduler: str = "serial",
     progress: Report | None = None,
     tables_only: bool = False,
+    store: str | Path | None = None,
+    only_variants: Sequence[str] | None = None,
 ) -> list[Path]:
     """Compute one paper figure; returns the written table and figure paths.
 
     The output folder is ``<out>/<profile>`` (default ``runs/paper/<name>/<profile>``);
     sweeps resume there. Every configuration is validated before anything runs.
     ``tables_only`` writes the table and figure of a sweep's finished points without
-    running anything (progress of a long campaign).
+    running anything (progress of a long campaign). ``store`` is the folder of finished
+    runs shared between figures (default ``store`` beside the figure's folder, i.e.
+    ``runs/paper/store``): a run another figure already made is taken from it.
     """
-    fig = load_paper_figure(path, profile, overrides)
+    fig = load_paper_figure(path, profile, overrides, only_variants)
     report = progress or (lambda line: None)
     root = Path(out) if out is not None else Path("runs") / "paper" / fig.name
     folder = root / profile
@@ -521,7 +597,8 @@ def run_paper_figure(
         )
     )
     if fig.kind == "sweep":
-        return _run_sweep(fig, folder, profile, scheduler, report, tables_only)
+        shared = Path(store) if store is not None else root.parent / "store"
+        return _run_sweep(fig, folder, profile, scheduler, report, tables_only, shared)
     if fig.kind == "module":
         return _run_module(fig, folder, profile, report)
     if fig.kind == "flux":

@@ -82,7 +82,7 @@ RESULT_KEYS = frozenset(
     }
 )
 #: Row keys kept out of results.csv (nested values).
-NESTED_KEYS = frozenset({"overrides", "photons_per_frame", "config"})
+NESTED_KEYS = frozenset({"overrides", "photons_per_frame", "config", "long_exposure_strehl_halves"})
 
 _POINT_FILE = re.compile(r"[0-9a-f]{12}\.json")
 
@@ -173,10 +173,11 @@ def run_point(base: Mapping[str, Any], point: SweepPoint, frames: int | None, ou
     config = _point_config(base, point, frames)
     t0 = time.perf_counter()
     sim = Simulation(config)
-    result = sim.run()
+    burn = config.loop.burn_in_frames
+    halves = HalfExposures(sim.components.science, burn, config.loop.frames)
+    result = sim.run(on_frame=halves)
     if result.interrupted:
         raise KeyboardInterrupt
-    burn = config.loop.burn_in_frames
     summary = result.summary(burn)
     row = {
         "point_id": point.point_id,
@@ -188,6 +189,7 @@ def run_point(base: Mapping[str, Any], point: SweepPoint, frames: int | None, ou
         "residual_rms_nm_last10pct": float(
             np.mean(result.residual_rms_nm[-max(1, len(result.strehl) // 10) :])
         ),
+        "long_exposure_strehl_halves": halves.strehls(),
         "photons_per_frame": [float(p) for p in sim.components.photons_per_band],
         "seconds_per_frame": result.seconds_per_frame,
         "wall_s": time.perf_counter() - t0,
@@ -200,6 +202,38 @@ def run_point(base: Mapping[str, Any], point: SweepPoint, frames: int | None, ou
     }
     _write_point(Path(out_dir), row)
     return row
+
+
+class HalfExposures:
+    """``on_frame`` callback: the long-exposure Strehl of each half of the frames after
+    burn-in, so a finished run says how far its long exposure is from converged.
+
+    The science camera's running sum is copied once, at the middle frame; the second
+    half is the final sum minus that copy.
+    """
+
+    def __init__(self, science, burn_in: int, frames: int) -> None:
+        self.science = science
+        self.middle = burn_in + (frames - burn_in) // 2  # frames in the first half
+        self.burn_in = burn_in
+        self._first: np.ndarray | None = None
+        self._first_frames = 0
+
+    def __call__(self, k: int, frames: int, strehl: float) -> None:
+        if k + 1 == self.middle:
+            self._first = self.science.long_exposure_sum.copy()
+            self._first_frames = self.science.long_frames
+
+    def strehls(self) -> list[float] | None:
+        """``[first half, second half]`` long-exposure Strehl; None for a short run."""
+        sci = self.science
+        second_frames = sci.long_frames - self._first_frames
+        if self._first is None or self._first_frames == 0 or second_frames <= 0:
+            return None
+        return [
+            sci.strehl_of_sum(self._first, self._first_frames),
+            sci.strehl_of_sum(sci.long_exposure_sum - self._first, second_frames),
+        ]
 
 
 def _write_point(out_dir: Path, row: dict) -> None:
@@ -351,6 +385,7 @@ def run_sweep(
     scheduler: str = "serial",
     progress: Report | None = None,
     overrides: Mapping[str, Any] | None = None,
+    store: str | Path | None = None,
 ) -> list[dict]:
     """Run (or resume) a sweep and return its result rows.
 
@@ -376,6 +411,12 @@ def run_sweep(
         Receives one line per finished point, and what a resume reuses and recomputes.
     overrides : mapping, optional
         Dotted key -> value applied to the base configuration (``--set``).
+    store : path, optional
+        A folder of finished runs shared between sweeps, one ``<fingerprint>.json``
+        per run: a point whose fully resolved configuration was already run by any
+        sweep using the same store is taken from it instead of run again (the paper's
+        figures share their single-band and scheme runs this way). Every point this
+        sweep finishes is added to it.
 
     Raises
     ------
@@ -401,10 +442,13 @@ def run_sweep(
     remove_stale_temporaries(out_dir / "points")
     _write_definition(out_dir, config_path, overrides, grid, variants, seed_list, frames)
     done, stale = _reusable_points(points, configs, _finished(out_dir, report))
+    store = Path(store) if store is not None else None
+    from_store = _reuse_from_store(store, points, configs, done, stale, out_dir, report)
     todo = [p for p in points if p.point_id not in done]
     n_stale = sum(len(v) for v in stale.values())
+    shared = f", {from_store} of them from the store {store}" if from_store else ""
     report(
-        f"sweep: {len(points)} points, {len(done)} already done, "
+        f"sweep: {len(points)} points, {len(done)} already done{shared}, "
         f"{len(todo)} to run ({n_stale} to recompute, {len(todo) - n_stale} new) ({scheduler})"
     )
     for why, ids in stale.items():
@@ -413,6 +457,8 @@ def run_sweep(
 
     def finished(row: dict) -> None:
         _write_point(out_dir, row)  # again: a remote Dask worker may not share this disk
+        if store is not None:
+            _store_point(store, row)
         rows.append(row)
         _write_tables(out_dir, rows)
         report(f"[{len(rows)}/{len(points)}] {_point_labels(row)}")
@@ -421,6 +467,71 @@ def run_sweep(
     runner(scheduler, base, todo, frames, str(out_dir), finished)
     _write_tables(out_dir, rows)
     return rows
+
+
+_STORE_FILE = re.compile(r"[0-9a-f]{16}\.json")
+
+
+def _store_point(store: Path, row: dict) -> None:
+    store.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(store / f"{row['fingerprint']}.json", json.dumps(row, indent=1, default=str))
+
+
+def _store_rows(store: Path, report: Report) -> dict[str, dict]:
+    """Runs of a shared store by fingerprint; damaged files are reported and ignored."""
+    rows: dict[str, dict] = {}
+    if not store.is_dir():
+        return rows
+    for path in sorted(store.iterdir()):
+        if not _STORE_FILE.fullmatch(path.name):
+            continue
+        try:
+            row = json.loads(path.read_text())
+            if not isinstance(row, dict) or row.get("fingerprint") != path.stem:
+                raise ValueError("its fingerprint is not its name")
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            report(f"sweep: warning: ignoring {path}: unreadable stored run ({exc})")
+            continue
+        rows[path.stem] = row
+    return rows
+
+
+def _relabel(row: Mapping[str, Any], point: SweepPoint) -> dict:
+    """A stored run under this sweep's point id, labels and overrides."""
+    results = {
+        k: v
+        for k, v in row.items()
+        if (k in RESULT_KEYS or k in NESTED_KEYS) and k not in ("point_id", "overrides")
+    }
+    return {
+        "point_id": point.point_id,
+        **dict(point.labels),
+        **results,
+        "overrides": dict(point.overrides),
+    }
+
+
+def _reuse_from_store(store, points, configs, done, stale, out_dir, report) -> int:
+    """Take the points not yet done from the shared store; returns how many."""
+    if store is None:
+        return 0
+    rows = _store_rows(store, report)
+    taken = 0
+    for point in points:
+        if point.point_id in done:
+            continue
+        row = rows.get(fingerprint(configs[point.point_id]))
+        if row is None:
+            continue
+        done[point.point_id] = _relabel(row, point)
+        _write_point(out_dir, done[point.point_id])
+        for ids in stale.values():
+            if point.point_id in ids:
+                ids.remove(point.point_id)
+        taken += 1
+    for why in [w for w, ids in stale.items() if not ids]:
+        del stale[why]
+    return taken
 
 
 def _seed_list(base: Mapping[str, Any], seeds: int | Sequence[int]) -> list[int]:

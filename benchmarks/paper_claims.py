@@ -61,6 +61,61 @@ def _offset(mb, sb, mc, sc, ref: float) -> tuple[float | None, str]:
     return cc - cb, f"{cc - cb:.2f} mag (mag {cb:.2f} -> {cc:.2f})"
 
 
+def _photon_curve(rows: list[dict], name: str) -> tuple[np.ndarray, np.ndarray]:
+    """log10(total photons per frame) and Strehl of one curve, by photons."""
+    column = "photons_per_frame_total" if rows and "photons_per_frame_total" in rows[0] else "x"
+    pts = sorted((float(r[column]), float(r["strehl_mean"])) for r in rows if r["curve"] == name)
+    return np.log10([p[0] for p in pts]), np.array([p[1] for p in pts])
+
+
+def _equal_photons(fig5: list[dict]) -> tuple[list[str], bool]:
+    """Combined against the better single band at the same total photons per frame,
+    read at the single-band curves' photon values inside the combined curve's range
+    (linear in log photons: a two-band run at magnitude m has twice the photons of a
+    one-band run at m, so the curves are not sampled at the same abscissae)."""
+    curves = {c: _photon_curve(fig5, c) for c in ("combined", "single-500", "single-1700")}
+    if any(len(x) < 2 for x, _ in curves.values()):
+        return [], True
+    xc, sc = curves["combined"]
+    x5, s5 = curves["single-500"]
+    x17, s17 = curves["single-1700"]
+    lo, hi = max(xc[0], x5[0], x17[0]), min(xc[-1], x5[-1], x17[-1])
+    at = [x for x in x5 if lo <= x <= hi]
+    if len(at) > 4:  # brightest, faintest and two between
+        at = [at[i] for i in np.linspace(0, len(at) - 1, 4).round().astype(int)]
+    parts, ok = [], True
+    for x in at:
+        best = max(np.interp(x, x5, s5), np.interp(x, x17, s17))
+        comb = float(np.interp(x, xc, sc))
+        ok &= bool(comb >= best - 0.03)
+        parts.append(f"{10**x:.3g}: combined {comb:.3f} vs best single {best:.3f}")
+    return parts, ok
+
+
+def _beyond_the_paper(fig6: list[dict]) -> tuple[str, str, str, str] | None:
+    """Our weighted and MMSE reconstructions against the paper's combined one."""
+    curves = {c: _at(*_curve(fig6, c)) for c in ("combined", "weighted", "mmse", "summed")}
+    common = sorted(set.intersection(*(set(v) for v in curves.values())))
+    if len(common) < 2:
+        return None
+    faint = [m for m in common if m >= 13]
+    if not faint:
+        return None
+    text = "; ".join(
+        f"mag {m:g}: combined {curves['combined'][m]:.3f}, weighted "
+        f"{curves['weighted'][m]:.3f}, mmse {curves['mmse'][m]:.3f}, summed "
+        f"{curves['summed'][m]:.3f}"
+        for m in faint[-3:]
+    )
+    best = max(max(curves["weighted"][m], curves["mmse"][m]) - curves["combined"][m] for m in faint)
+    return (
+        "better combinations than the paper's (our addition)",
+        '"several ways of combining signals ... may improve performance further"',
+        text,
+        f"up to {best:+.3f} Strehl over combined at mag >= 13",
+    )
+
+
 def claims(root: Path, profile: str, level: float) -> list[tuple[str, str, str, str]]:
     out = []
     fig3 = _table(root, "fig3_strehl_vs_magnitude", profile)
@@ -171,14 +226,7 @@ def claims(root: Path, profile: str, level: float) -> list[tuple[str, str, str, 
                 )
             )
     if fig5:
-        xs = sorted({float(r["x"]) for r in fig5})
-        parts, ok = [], True
-        for x in xs:
-            vals = {r["curve"]: float(r["strehl_mean"]) for r in fig5 if float(r["x"]) == x}
-            if {"combined", "single-500", "single-1700"} <= set(vals):
-                best = max(vals["single-500"], vals["single-1700"])
-                ok &= vals["combined"] >= best - 0.03
-                parts.append(f"{x:g}: combined {vals['combined']:.3f} vs best single {best:.3f}")
+        parts, ok = _equal_photons(fig5)
         if parts:
             out.append(
                 (
@@ -188,6 +236,10 @@ def claims(root: Path, profile: str, level: float) -> list[tuple[str, str, str, 
                     "agrees" if ok else "differs",
                 )
             )
+    if fig6:
+        beyond = _beyond_the_paper(fig6)
+        if beyond:
+            out.append(beyond)
     if fig4:
         g = {(float(r["wavelength_nm"]), int(r["kl_mode"])): r for r in fig4}
         paper = {(500.0, 16): 0.33, (1700.0, 16): 0.93, (500.0, 305): 0.39, (1700.0, 305): 0.80}

@@ -80,8 +80,11 @@ def main() -> None:
     from soapy_pwfs.experiments.paper import load_paper_figure, paper_sweep_points
 
     runs = campaign_points()
+    previous: dict = {}
     if args.tally_only:
-        timing = json.loads(RESULT.read_text())["seconds_per_frame"]
+        previous = json.loads(RESULT.read_text())
+        timing = previous["seconds_per_frame"]
+        args.frames = previous["frames_timed"]
     else:
         examples = {}
         for path in DEFINITIONS:
@@ -119,7 +122,7 @@ def main() -> None:
                     "python": platform.python_version(),
                     "processor": platform.processor() or platform.machine(),
                 },
-                "date": time.strftime("%Y-%m-%d %H:%M"),
+                "date": previous["date"] if args.tally_only else time.strftime("%Y-%m-%d %H:%M"),
                 "frames_timed": args.frames,
                 "seconds_per_frame": timing,
                 "kinds": by_kind,

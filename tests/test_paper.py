@@ -143,3 +143,15 @@ def test_tables_only_before_any_run_is_a_clear_error(tmp_path):
     with pytest.raises(ConfigError) as err:
         run_paper_figure(path, "quick", out=tmp_path, overrides=TINY, tables_only=True)
     assert "no finished point" in str(err.value)
+
+
+def test_a_full_profile_runs_every_curve_at_each_magnitude_before_the_next():
+    """Cut short, a campaign has every curve over a coarse grid, not some curves only."""
+    fig = load_paper_figure(ROOT / "conf/paper/fig3_strehl_vs_magnitude.yaml", "full")
+    names = list(sweep_variants(fig))
+    n = len(fig.variants)
+    first_x = {name.rpartition("@")[2] for name in names[:n]}
+    assert len(first_x) == 1 and {name.rpartition("@")[0] for name in names[:n]} == set(
+        fig.variants
+    )
+    assert [float(name.rpartition("@")[2]) for name in names[::n]] == list(fig.x_values)

@@ -186,12 +186,17 @@ def _base_dict(fig: PaperFigure) -> dict:
 
 
 def sweep_variants(fig: PaperFigure) -> dict[str, dict[str, Any]]:
-    """One sweep variant per (curve, x value), named ``curve@x``."""
+    """One sweep variant per (curve, x value), named ``curve@x``.
+
+    In the order they run: x by x as the profile lists them (coarse to fine in the
+    full profiles), every curve at each x, so a campaign cut short has every curve
+    over the whole range, coarsely, rather than some curves complete and others absent.
+    """
     out = {}
-    for name, body in fig.variants.items():
-        body = dict(body)
-        share = float(body.pop("photon_share", 1.0))
-        for x in fig.x_values:
+    for x in fig.x_values:
+        for name, body in fig.variants.items():
+            body = dict(body)
+            share = float(body.pop("photon_share", 1.0))
             value: Any = x
             if fig.x_key == "photometry.photons_per_frame":
                 value = [x * share]

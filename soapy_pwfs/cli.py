@@ -175,7 +175,9 @@ def cmd_info(args) -> int:
         f"science: {sci['wavelength_nm']:g} nm, r0 {sci['r0_m']:.3f} m, "
         f"D/r0 {sci['d_over_r0']:.1f}; "
         f"{info['dm_modes']} KL modes: fitting {budget['fitting_rad2']:.3f} rad^2, servo "
-        f"{budget['servo_rad2']:.3f} rad^2 -> Strehl ceiling {budget['strehl_expected']:.3f}"
+        f"{budget['servo_rad2']:.3f} rad^2 -> Strehl ~{budget['strehl_expected']:.3f} "
+        "(Kolmogorov budget without noise or aliasing; a simulated loop with a finite "
+        "outer scale and phase sampling usually does better)"
     )
     print(
         f"scheme: {control_scheme(config).name}, detector: {config.detector.type}, "

@@ -72,7 +72,10 @@ def fitting_servo_budget(config: SimulationConfig) -> dict:
     Fitting: ``0.2944 N^(-sqrt(3)/2) (D/r0)^(5/3)`` (Noll 1976, Kolmogorov, N modes).
     Servo: ``(f_G / f_c)^(5/3)`` with the Greenwood frequency ``0.427 v / r0`` and the
     integrator bandwidth ``f_c = g f_s / (2 pi (1 + delay))`` (a rough 0 dB crossing).
-    Photon noise and aliasing are not included: this is the bright-star ceiling.
+    Photon noise and aliasing are not included. It is an estimate, not a bound: the
+    simulated loops beat it (0.885-0.89 against 0.825 for the shipped configurations at
+    magnitude 8), because a von Karman screen sampled at a finite pixel scale carries
+    less high-order power than the Kolmogorov asymptote counts.
     """
     sci = config.science.wavelength_nm
     r0 = r0_at_wavelength(config.atmosphere.r0_500nm_m, sci)

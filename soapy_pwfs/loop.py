@@ -88,6 +88,7 @@ class Simulation:
         seed: int | None = None,
         on_frame: FrameCallback | None = None,
         keep_residuals_at: tuple[int, ...] = (),
+        modal_telemetry: bool | None = None,
     ) -> LoopResult:
         """Run the closed loop.
 
@@ -102,13 +103,18 @@ class Simulation:
             ``on_frame(k, frames, strehl)`` after each frame (progress bars).
         keep_residuals_at : tuple of int
             Frames whose residual OPD is kept in ``LoopResult.residual_snapshots``.
+        modal_telemetry : bool, optional
+            Compute the per-frame modal telemetry (true, measured and per-band modes);
+            default ``config.output.save_modal_telemetry``. A caller that never reads
+            it (a sweep point) saves ~4 % per frame at 160 phase px; nothing else in the
+            result changes, as the telemetry never feeds the loop.
         """
         with single_threaded_blas():
             if uses_stream(self.config):
                 # Photon-stream frame builders run their own loop; the frame model below
                 # stays as it is.
                 return run_stream(self.components, self.config, frames, seed, on_frame)
-            return self._run(frames, seed, on_frame, set(keep_residuals_at))
+            return self._run(frames, seed, on_frame, set(keep_residuals_at), modal_telemetry)
 
     def _run(
         self,
@@ -116,6 +122,7 @@ class Simulation:
         seed: int | None,
         on_frame: FrameCallback | None,
         keep_residuals_at: set[int] = frozenset(),
+        modal_telemetry: bool | None = None,
     ) -> LoopResult:
         c, cfg = self.components, self.config
         n_frames = int(frames if frames is not None else cfg.loop.frames)
@@ -123,7 +130,9 @@ class Simulation:
         ctl = cfg.control
         integrator = Integrator(c.dm.n_modes, ctl.gain, ctl.delay_frames, ctl.leak)
         reconstruction = _Reconstruction(c, integrator)
-        keep_modes = cfg.output.save_modal_telemetry
+        keep_modes = (
+            cfg.output.save_modal_telemetry if modal_telemetry is None else modal_telemetry
+        )
         bands = self.band_matrices() if keep_modes else []
         telemetry = _ModalTelemetry(c, n_frames, keep_modes, bands, reconstruction)
         side = _SideWork(c, telemetry)

@@ -352,3 +352,22 @@ def test_the_half_run_exposures_add_up_to_the_whole_run(tmp_path):
     whole = (n1 * first + (after_burn_in - n1) * second) / after_burn_in
     assert abs(whole - row["long_exposure_strehl"]) < 1e-9
     assert first != second  # two different stretches of turbulence
+
+
+def test_a_sweep_point_skips_the_modal_telemetry_and_gets_the_same_loop(tmp_path):
+    """Telemetry never feeds the loop: without it (as a sweep point runs) every Strehl and
+    residual is the same to the bit."""
+    import numpy as np
+
+    from soapy_pwfs.config.loader import config_from_dict
+    from soapy_pwfs.loop import Simulation
+
+    config = config_from_dict(
+        small(loop={"frames": 25, "burn_in_frames": 5}, output={"save_modal_telemetry": True})
+    )
+    full = Simulation(config).run()
+    lean = Simulation(config).run(modal_telemetry=False)  # the same atmosphere, anew
+    assert full.true_modes_nm is not None and lean.true_modes_nm is None
+    assert np.array_equal(full.strehl, lean.strehl)
+    assert np.array_equal(full.residual_rms_nm, lean.residual_rms_nm)
+    assert full.long_exposure_strehl == lean.long_exposure_strehl

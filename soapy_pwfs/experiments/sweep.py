@@ -175,7 +175,7 @@ def run_point(base: Mapping[str, Any], point: SweepPoint, frames: int | None, ou
     sim = Simulation(config)
     burn = config.loop.burn_in_frames
     halves = HalfExposures(sim.components.science, burn, config.loop.frames)
-    result = sim.run(on_frame=halves)
+    result = sim.run(on_frame=halves, modal_telemetry=False)  # a point never keeps it
     if result.interrupted:
         raise KeyboardInterrupt
     summary = result.summary(burn)
@@ -455,13 +455,15 @@ def run_sweep(
         report(f"sweep: recomputing {len(ids)} point(s) whose settings changed: {why}")
     rows = [done[p.point_id] for p in points if p.point_id in done]
 
+    clock = _Eta(len(todo))
+
     def finished(row: dict) -> None:
         _write_point(out_dir, row)  # again: a remote Dask worker may not share this disk
         if store is not None:
             _store_point(store, row)
         rows.append(row)
         _write_tables(out_dir, rows)
-        report(f"[{len(rows)}/{len(points)}] {_point_labels(row)}")
+        report(f"[{len(rows)}/{len(points)}] {_point_labels(row)}{clock.tick()}")
 
     runner = {"serial": _run_serial, "processes": _run_processes}.get(scheduler, _run_dask)
     runner(scheduler, base, todo, frames, str(out_dir), finished)
@@ -532,6 +534,24 @@ def _reuse_from_store(store, points, configs, done, stale, out_dir, report) -> i
     for why in [w for w, ids in stale.items() if not ids]:
         del stale[why]
     return taken
+
+
+class _Eta:
+    """Time left from the mean time per point run so far (in this call)."""
+
+    def __init__(self, n_todo: int) -> None:
+        self.n_todo = n_todo
+        self.done = 0
+        self.start = time.perf_counter()
+
+    def tick(self) -> str:
+        self.done += 1
+        left = self.n_todo - self.done
+        if left <= 0:
+            return ""
+        seconds = (time.perf_counter() - self.start) / self.done * left
+        hours, minutes = divmod(round(seconds / 60), 60)
+        return f" (about {hours}h{minutes:02d} left)" if hours else f" (about {minutes} min left)"
 
 
 def _seed_list(base: Mapping[str, Any], seeds: int | Sequence[int]) -> list[int]:

@@ -130,9 +130,7 @@ class Simulation:
         ctl = cfg.control
         integrator = Integrator(c.dm.n_modes, ctl.gain, ctl.delay_frames, ctl.leak)
         reconstruction = _Reconstruction(c, integrator)
-        keep_modes = (
-            cfg.output.save_modal_telemetry if modal_telemetry is None else modal_telemetry
-        )
+        keep_modes = cfg.output.save_modal_telemetry if modal_telemetry is None else modal_telemetry
         bands = self.band_matrices() if keep_modes else []
         telemetry = _ModalTelemetry(c, n_frames, keep_modes, bands, reconstruction)
         side = _SideWork(c, telemetry)

@@ -62,7 +62,7 @@ def time_kinds(kinds: dict[str, object], frames: int) -> dict[str, float]:
         sim = Simulation(config_from_dict(data))
         sim.run(frames=5)  # plans, JIT, first screen rows
         t0 = time.perf_counter()
-        result = sim.run()
+        result = sim.run(modal_telemetry=False)  # as a sweep point runs
         out[kind] = result.seconds_per_frame
         print(
             f"{kind}: {1e3 * result.seconds_per_frame:.1f} ms/frame "

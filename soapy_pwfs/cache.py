@@ -31,6 +31,7 @@ import os
 import shutil
 import tempfile
 import threading
+import time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
@@ -172,11 +173,19 @@ def remove_dead_staging(target: Path) -> None:
                 shutil.rmtree(path, ignore_errors=True)
 
 
-def remove_stale_temporaries(folder: Path) -> int:
-    """Delete temporary files left in ``folder`` by killed writers; returns how many."""
+def remove_stale_temporaries(folder: Path, min_age_s: float = 60.0) -> int:
+    """Delete temporary files left in ``folder`` by killed writers; returns how many.
+
+    Only files older than ``min_age_s``: an atomic write lasts milliseconds, so a
+    younger one may belong to another process writing into the same folder right now
+    (two sweeps sharing a folder or a store).
+    """
     removed = 0
+    now = time.time()
     for tmp in Path(folder).glob(f".*{TMP_SUFFIX}"):
         with contextlib.suppress(OSError):
+            if now - tmp.stat().st_mtime < min_age_s:
+                continue
             tmp.unlink()
             removed += 1
     return removed

@@ -586,7 +586,8 @@ def _add_paper_command(sub, common: argparse.ArgumentParser) -> None:
         "--variants",
         metavar="A,B,...",
         help="sweeps: only these curves of the profile (e.g. to split a campaign between "
-        "processes or machines that share the store)",
+        "processes or machines that share the store, each with its own --out; then "
+        "--tables-only tabulates every curve from the store)",
     )
     p.set_defaults(func=cmd_paper)
 

@@ -108,13 +108,23 @@ def test_figure5_is_figure6_on_a_photon_axis_and_costs_nothing_after_3_and_6(tmp
     one = float(rows[("single-500", 12.0)]["photons_per_frame_total"])
     two = float(rows[("combined", 12.0)]["photons_per_frame_total"])
     assert two == pytest.approx(2 * one, rel=1e-3)
+    # tabulated from the store alone (how results/paper is read), without a sweep folder
+    alone = run_paper_figure(
+        fig5,
+        "quick",
+        out=tmp_path / "fig5_alone",
+        overrides=TINY,
+        store=store,
+        tables_only=True,
+    )
+    assert alone[0].read_text() == paths[0].read_text()
     assert load_paper_figure(fig5, "quick").x_plot == "photons_total"
 
 
 def test_quick_strehl_vs_magnitude_sweep_at_tiny_size(tmp_path):
     path = ROOT / "conf/paper/fig3_strehl_vs_magnitude.yaml"
     fig = load_paper_figure(path, "quick")
-    paths = run_paper_figure(path, "quick", out=tmp_path, overrides=TINY)
+    paths = run_paper_figure(path, "quick", out=tmp_path / "fig3", overrides=TINY)
     assert [p.name for p in paths] == ["table.csv", "figure.png"]
     with open(paths[0]) as handle:
         rows = list(csv.DictReader(handle))
@@ -131,17 +141,19 @@ def test_quick_strehl_vs_magnitude_sweep_at_tiny_size(tmp_path):
         assert strehl[0] > strehl[-1] + 0.05, (curve, series)
     # resumable: a second call runs nothing and returns the same table
     table = paths[0].read_text()
-    again = run_paper_figure(path, "quick", out=tmp_path, overrides=TINY)
+    again = run_paper_figure(path, "quick", out=tmp_path / "fig3", overrides=TINY)
     assert again[0].read_text() == table
     # the table of finished runs alone (a campaign in progress) is the same table
-    partial = run_paper_figure(path, "quick", out=tmp_path, overrides=TINY, tables_only=True)
+    partial = run_paper_figure(
+        path, "quick", out=tmp_path / "fig3", overrides=TINY, tables_only=True
+    )
     assert partial[0].read_text() == table
 
 
 def test_tables_only_before_any_run_is_a_clear_error(tmp_path):
     path = ROOT / "conf/paper/fig6_strehl_vs_magnitude_schemes.yaml"
     with pytest.raises(ConfigError) as err:
-        run_paper_figure(path, "quick", out=tmp_path, overrides=TINY, tables_only=True)
+        run_paper_figure(path, "quick", out=tmp_path / "fig6", overrides=TINY, tables_only=True)
     assert "no finished point" in str(err.value)
 
 
@@ -155,3 +167,32 @@ def test_a_full_profile_runs_every_curve_at_each_magnitude_before_the_next():
         fig.variants
     )
     assert [float(name.rpartition("@")[2]) for name in names[::n]] == list(fig.x_values)
+
+
+def test_the_full_profiles_share_their_runs_as_the_cost_table_counts():
+    """Figure 5's full runs are figure 6's, and figure 6's single bands are figure 3's
+    0.08" runs, by fingerprint (the campaign's 320 distinct runs)."""
+    from soapy_pwfs.experiments.paper import paper_sweep_points
+
+    runs = {
+        n: paper_sweep_points(load_paper_figure(ROOT / f"conf/paper/{n}.yaml", "full"))
+        for n in (
+            "fig3_strehl_vs_magnitude",
+            "fig5_strehl_vs_photons",
+            "fig6_strehl_vs_magnitude_schemes",
+        )
+    }
+    fig3, fig5, fig6 = runs.values()
+    assert set(fig5) == set(fig6)
+    singles = {fp for fp, (curve, _) in fig6.items() if curve.startswith("single")}
+    assert len(singles) == 2 * 10 * 4 and singles <= set(fig3)
+    assert len(set(fig3) | set(fig6)) == 320
+
+
+def test_only_some_curves_of_a_profile(tmp_path):
+    path = ROOT / "conf/paper/fig6_strehl_vs_magnitude_schemes.yaml"
+    fig = load_paper_figure(path, "full", only_variants=["mmse", "combined"])
+    assert list(fig.variants) == ["combined", "mmse"]  # the definition's order
+    with pytest.raises(ConfigError) as err:
+        load_paper_figure(path, "full", only_variants=["combined", "kalman"])
+    assert "--variants" in str(err.value) and "kalman" in str(err.value)

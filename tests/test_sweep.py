@@ -371,3 +371,59 @@ def test_a_sweep_point_skips_the_modal_telemetry_and_gets_the_same_loop(tmp_path
     assert np.array_equal(full.strehl, lean.strehl)
     assert np.array_equal(full.residual_rms_nm, lean.residual_rms_nm)
     assert full.long_exposure_strehl == lean.long_exposure_strehl
+
+
+def test_a_run_another_sweep_stores_meanwhile_is_taken_not_run_again(tmp_path):
+    """Two sweeps sharing a store at the same time: a point the other one finished after
+    this one started is read from the store when this one reaches it."""
+    import shutil
+
+    cfg, store, other = _base(tmp_path), tmp_path / "store", tmp_path / "other_store"
+    grid = {"photometry.magnitude": [6.0, 14.0]}
+    run_sweep(cfg, grid, seeds=1, out_dir=tmp_path / "a", store=other)
+    lines: list[str] = []
+
+    def progress(line: str) -> None:
+        lines.append(line)
+        if line.startswith("sweep: 2 points"):  # reported before the first point runs
+            shutil.copytree(other, store, dirs_exist_ok=True)
+
+    store.mkdir()
+    calls = []
+    import soapy_pwfs.experiments.sweep as sweep
+
+    original = sweep.run_point
+    sweep.run_point = lambda *a, **k: calls.append(a) or original(*a, **k)
+    try:
+        rows = run_sweep(cfg, grid, seeds=1, out_dir=tmp_path / "b", store=store, progress=progress)
+    finally:
+        sweep.run_point = original
+    assert "0 already done, 2 to run" in lines[0]
+    assert calls == [] and len(rows) == 2
+
+
+def test_a_store_that_is_a_file_is_refused_before_anything_runs(tmp_path):
+    import pytest
+
+    from soapy_pwfs.errors import ConfigError
+
+    cfg, store = _base(tmp_path), tmp_path / "store"
+    store.write_text("not a folder")
+    with pytest.raises(ConfigError) as err:
+        run_sweep(cfg, {}, seeds=1, out_dir=tmp_path / "s", store=store)
+    assert "--store" in str(err.value) and not (tmp_path / "s" / "points").exists()
+
+
+def test_a_sweep_point_runs_its_loop_without_modal_telemetry(tmp_path, monkeypatch):
+    from soapy_pwfs.loop import Simulation
+
+    seen = []
+    original = Simulation.run
+
+    def spy(self, *args, **kwargs):
+        seen.append(kwargs.get("modal_telemetry"))
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Simulation, "run", spy)
+    run_sweep(_base(tmp_path), {}, seeds=1, out_dir=tmp_path / "s")
+    assert seen == [False]

@@ -125,9 +125,22 @@ def expand_grid(
     return points
 
 
+#: Bump when a change of the code alters the result of an unchanged configuration
+#: (physics, numerics, random draws): every stored run then reads as stale and is
+#: recomputed. A stored run is reused on its configuration's fingerprint alone, across
+#: sessions and machines (results/paper/store), so this is what keeps a campaign from
+#: mixing results of two models. 0 leaves the fingerprints of the first campaign as
+#: they were.
+MODEL_REVISION = 0
+
+
 def fingerprint(config) -> str:
-    """Hash of everything that determines a point's result: resolved config and version."""
-    return hash_inputs({"config": config_to_dict(config), "version": __version__})
+    """Hash of everything that determines a point's result: resolved configuration,
+    package version and :data:`MODEL_REVISION`."""
+    payload = {"config": config_to_dict(config), "version": __version__}
+    if MODEL_REVISION:
+        payload["model_revision"] = MODEL_REVISION
+    return hash_inputs(payload)
 
 
 def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
@@ -214,7 +227,8 @@ class HalfExposures:
 
     def __init__(self, science, burn_in: int, frames: int) -> None:
         self.science = science
-        self.middle = burn_in + (frames - burn_in) // 2  # frames in the first half
+        # the frame count at the split: half the frames after burn-in lie before it
+        self.middle = burn_in + (frames - burn_in) // 2
         self.burn_in = burn_in
         self._first: np.ndarray | None = None
         self._first_frames = 0
@@ -438,11 +452,11 @@ def run_sweep(
         configs[point.point_id] = config = _point_config(base, point, frames)
         check_resources(config)
     check_output_dir(out_dir)
+    store = check_output_dir(Path(store), "--store") if store is not None else None
     (out_dir / "points").mkdir(exist_ok=True)
     remove_stale_temporaries(out_dir / "points")
     _write_definition(out_dir, config_path, overrides, grid, variants, seed_list, frames)
     done, stale = _reusable_points(points, configs, _finished(out_dir, report))
-    store = Path(store) if store is not None else None
     from_store = _reuse_from_store(store, points, configs, done, stale, out_dir, report)
     todo = [p for p in points if p.point_id not in done]
     n_stale = sum(len(v) for v in stale.values())
@@ -457,16 +471,24 @@ def run_sweep(
 
     clock = _Eta(len(todo))
 
-    def finished(row: dict) -> None:
+    def finished(row: dict, stored: bool = False) -> None:
         _write_point(out_dir, row)  # again: a remote Dask worker may not share this disk
-        if store is not None:
+        if store is not None and not stored:
             _store_point(store, row)
         rows.append(row)
         _write_tables(out_dir, rows)
         report(f"[{len(rows)}/{len(points)}] {_point_labels(row)}{clock.tick()}")
 
-    runner = {"serial": _run_serial, "processes": _run_processes}.get(scheduler, _run_dask)
-    runner(scheduler, base, todo, frames, str(out_dir), finished)
+    if scheduler == "serial":
+        # Another sweep sharing the store may have made a point since this one started.
+        def made_meanwhile(point: SweepPoint) -> dict | None:
+            row = _stored_run(store, fingerprint(configs[point.point_id]))
+            return None if row is None else _relabel(row, point)
+
+        _run_serial(base, todo, frames, str(out_dir), finished, made_meanwhile)
+    else:
+        runner = _run_processes if scheduler == "processes" else _run_dask
+        runner(scheduler, base, todo, frames, str(out_dir), finished)
     _write_tables(out_dir, rows)
     return rows
 
@@ -479,6 +501,30 @@ def _store_point(store: Path, row: dict) -> None:
     atomic_write_text(store / f"{row['fingerprint']}.json", json.dumps(row, indent=1, default=str))
 
 
+#: What a stored run must hold to be tabulated.
+_STORED_KEYS = ("fingerprint", "long_exposure_strehl", "photons_per_frame", "seed", "frames")
+
+
+def _stored_run(store: Path | None, fp: str) -> dict | None:
+    """The stored run of fingerprint ``fp``, if the store has a sound one."""
+    if store is None:
+        return None
+    path = store / f"{fp}.json"
+    try:
+        row = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    return row if _sound(row, fp) else None
+
+
+def _sound(row: Any, fp: str) -> bool:
+    return (
+        isinstance(row, dict)
+        and row.get("fingerprint") == fp
+        and all(k in row for k in _STORED_KEYS)
+    )
+
+
 def _store_rows(store: Path, report: Report) -> dict[str, dict]:
     """Runs of a shared store by fingerprint; damaged files are reported and ignored."""
     rows: dict[str, dict] = {}
@@ -489,8 +535,10 @@ def _store_rows(store: Path, report: Report) -> dict[str, dict]:
             continue
         try:
             row = json.loads(path.read_text())
-            if not isinstance(row, dict) or row.get("fingerprint") != path.stem:
-                raise ValueError("its fingerprint is not its name")
+            if not _sound(row, path.stem):
+                raise ValueError(
+                    f"not a run of fingerprint {path.stem} with {', '.join(_STORED_KEYS)}"
+                )
         except (OSError, UnicodeDecodeError, ValueError) as exc:
             report(f"sweep: warning: ignoring {path}: unreadable stored run ({exc})")
             continue
@@ -520,9 +568,12 @@ def _reuse_from_store(store, points, configs, done, stale, out_dir, report) -> i
     rows = _store_rows(store, report)
     taken = 0
     for point in points:
+        fp = fingerprint(configs[point.point_id])
         if point.point_id in done:
+            if fp not in rows:  # made before this sweep had a store: share it now
+                _store_point(store, done[point.point_id])
             continue
-        row = rows.get(fingerprint(configs[point.point_id]))
+        row = rows.get(fp)
         if row is None:
             continue
         done[point.point_id] = _relabel(row, point)
@@ -613,7 +664,7 @@ def _reusable_points(
             continue
         config = configs[point.point_id]
         if row.get("fingerprint") == fingerprint(config):
-            done[point.point_id] = row
+            done[point.point_id] = _relabel(row, point)  # a renamed curve: its new name
             continue
         if "fingerprint" not in row:
             why = "no fingerprint (written by an older version)"
@@ -645,9 +696,13 @@ def _point_labels(row: Mapping[str, Any]) -> str:
     return ", ".join(f"{k}={row[k]}" for k in row if k not in NESTED_KEYS and k not in _UNLABELLED)
 
 
-def _run_serial(scheduler, base, todo, frames, out_dir, finished) -> None:
+def _run_serial(base, todo, frames, out_dir, finished, made_meanwhile) -> None:
     for point in todo:
-        finished(run_point(base, point, frames, out_dir))
+        row = made_meanwhile(point)
+        if row is not None:
+            finished(row, stored=True)
+        else:
+            finished(run_point(base, point, frames, out_dir))
 
 
 def _run_processes(scheduler, base, todo, frames, out_dir, finished) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import functools
 
 import yaml
 
@@ -307,36 +308,25 @@ def test_sweeps_sharing_a_store_run_each_configuration_once(tmp_path):
     first = run_sweep(cfg, grid, seeds=1, out_dir=tmp_path / "a", variants={"x": {}}, store=store)
     assert len(list(store.glob("*.json"))) == 2
     lines: list[str] = []
+    shared = functools.partial(run_sweep, cfg, grid, seeds=1, store=store, progress=lines.append)
     same = {"y": {"control.gain": 0.6}}  # the base file's gain: the same configuration
-    second = run_sweep(
-        cfg,
-        grid,
-        seeds=1,
-        out_dir=tmp_path / "b",
-        variants=same,
-        store=store,
-        progress=lines.append,
-    )
+    second = shared(out_dir=tmp_path / "b", variants=same)
     assert "2 already done, 2 of them from the store" in lines[0] and "0 to run" in lines[0]
     by_mag = lambda rows: {r["photometry.magnitude"]: r for r in rows}  # noqa: E731
     for mag, row in by_mag(second).items():
         assert row["variant"] == "y"  # this sweep's labels, the stored results
         assert row["long_exposure_strehl"] == by_mag(first)[mag]["long_exposure_strehl"]
+    # no variants at all: none of the first sweep's labels comes along
+    lines.clear()
+    plain = shared(out_dir=tmp_path / "p")
+    assert "0 to run" in lines[0] and all("variant" not in r for r in plain)
+    assert "variant" not in (tmp_path / "p" / "results.csv").read_text().splitlines()[0]
     # the relabelled rows are this sweep's own points now: a resume needs no store
     lines.clear()
     run_sweep(cfg, grid, seeds=1, out_dir=tmp_path / "b", variants=same, progress=lines.append)
     assert "2 already done, 0 to run" in lines[0]
     lines.clear()
-    other = {"z": {"control.gain": 0.3}}
-    run_sweep(
-        cfg,
-        grid,
-        seeds=1,
-        out_dir=tmp_path / "c",
-        variants=other,
-        store=store,
-        progress=lines.append,
-    )
+    shared(out_dir=tmp_path / "c", variants={"z": {"control.gain": 0.3}})
     assert "0 already done, 2 to run" in lines[0]
     assert len(list(store.glob("*.json"))) == 4
 

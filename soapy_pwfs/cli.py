@@ -313,22 +313,33 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_paper(args) -> int:
-    """Compute one of the paper's figures from its definition in conf/paper/."""
-    from soapy_pwfs.experiments.paper import run_paper_figure
+    """Compute the paper's figures from their definitions in conf/paper/ (one or more)."""
+    from soapy_pwfs.experiments.paper import load_paper_figure, run_paper_figure
 
-    paths = run_paper_figure(
-        args.definition,
-        profile=args.profile,
-        out=args.out,
-        overrides=_parse_overrides(args.set),
-        scheduler=args.scheduler,
-        progress=lambda line: print(line, file=sys.stderr),
-        tables_only=args.tables_only,
-        store=args.store,
-        only_variants=[v.strip() for v in args.variants.split(",")] if args.variants else None,
-    )
-    for path in paths:
-        print(f"wrote {path}")
+    definitions = list(args.definition)
+    variants = [v.strip() for v in args.variants.split(",")] if args.variants else None
+    if variants and len(definitions) > 1:
+        raise ConfigError("--variants", "names curves of one definition: give only one")
+    overrides = _parse_overrides(args.set)
+    # Every definition is read before any runs: a typo in the last must not wait hours.
+    names = [load_paper_figure(d, args.profile, overrides, variants).name for d in definitions]
+    for definition, name in zip(definitions, names, strict=True):
+        out = args.out
+        if out is not None and len(definitions) > 1:
+            out = Path(out) / name  # one folder per figure, one store beside them
+        paths = run_paper_figure(
+            definition,
+            profile=args.profile,
+            out=out,
+            overrides=overrides,
+            scheduler=args.scheduler,
+            progress=lambda line: print(line, file=sys.stderr),
+            tables_only=args.tables_only,
+            store=args.store,
+            only_variants=variants,
+        )
+        for path in paths:
+            print(f"wrote {path}")
     return 0
 
 
@@ -562,7 +573,10 @@ def _add_paper_command(sub, common: argparse.ArgumentParser) -> None:
         "paper", parents=[common], help="compute a paper figure from conf/paper/<figure>.yaml"
     )
     p.add_argument(
-        "definition", help="paper definition, e.g. conf/paper/fig3_strehl_vs_magnitude.yaml"
+        "definition",
+        nargs="+",
+        help="paper definition(s), e.g. conf/paper/fig3_strehl_vs_magnitude.yaml, or "
+        "conf/paper/*.yaml for every figure (with --out: one folder per figure in it)",
     )
     p.add_argument(
         "--profile", default="quick", help="quick (minutes) or full (the paper's statistics)"

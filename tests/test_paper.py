@@ -196,3 +196,17 @@ def test_only_some_curves_of_a_profile(tmp_path):
     with pytest.raises(ConfigError) as err:
         load_paper_figure(path, "full", only_variants=["combined", "kalman"])
     assert "--variants" in str(err.value) and "kalman" in str(err.value)
+
+
+def test_several_definitions_in_one_command_are_all_checked_first(tmp_path):
+    """``soapy_pwfs paper A B --out D``: D/<name>/<profile> per figure; a bad definition
+    anywhere stops the command before the first figure runs."""
+    from soapy_pwfs.cli import main
+
+    tiny = [f"--set={k}={v}" for k, v in TINY.items()]
+    fig1, fig2 = (ROOT / "conf/paper/fig1_module.yaml", ROOT / "conf/paper/fig2_flux.yaml")
+    assert main(["paper", str(fig1), str(tmp_path / "typo.yaml"), "--out", str(tmp_path)]) != 0
+    assert not (tmp_path / "fig1_module").exists()
+    assert main(["paper", str(fig1), str(fig2), "--out", str(tmp_path), *tiny]) == 0
+    for name in ("fig1_module", "fig2_flux"):
+        assert (tmp_path / name / "quick" / "table.csv").is_file()

@@ -9,6 +9,7 @@ also proven to come before any computation.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +22,10 @@ from tests.helpers import small
 def _write(path, text):
     path.write_text(text)
     return str(path)
+
+
+def _paper(name: str) -> str:
+    return str(Path(__file__).resolve().parents[1] / "conf" / "paper" / f"{name}.yaml")
 
 
 def good(tmp):
@@ -167,6 +172,43 @@ CASES = [
         "paper-given-a-simulation-config",
         lambda t: ["paper", good(t), "--out", str(t / "p")],
         "kind",
+    ),
+    (
+        "paper-variants-with-two-definitions",
+        lambda t: [
+            "paper",
+            _paper("fig3_strehl_vs_magnitude"),
+            _paper("fig6_strehl_vs_magnitude_schemes"),
+            "--variants",
+            "combined",
+            "--out",
+            str(t / "p"),
+        ],
+        "--variants",
+    ),
+    (
+        "paper-variant-not-a-curve",
+        lambda t: [
+            "paper",
+            _paper("fig6_strehl_vs_magnitude_schemes"),
+            "--variants",
+            "kalman",
+            "--out",
+            str(t / "p"),
+        ],
+        "kalman",
+    ),
+    (
+        "paper-store-is-a-file",
+        lambda t: [
+            "paper",
+            _paper("fig6_strehl_vs_magnitude_schemes"),
+            "--store",
+            _file(t),
+            "--out",
+            str(t / "p"),
+        ],
+        "--store",
     ),
     # sweeps
     (

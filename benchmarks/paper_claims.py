@@ -20,11 +20,24 @@ import numpy as np
 
 
 def _table(root: Path, figure: str, profile: str) -> list[dict]:
+    """A figure's table, without the points of a campaign in progress that do not have
+    all their atmospheres yet (a partial mean is not comparable with the others)."""
     path = root / figure / profile / "table.csv"
     if not path.exists():
         return []
     with open(path) as handle:
-        return list(csv.DictReader(handle))
+        rows = list(csv.DictReader(handle))
+    if rows and "n_seeds" in rows[0]:
+        full = max(int(r["n_seeds"]) for r in rows)
+        partial = [r for r in rows if int(r["n_seeds"]) < full]
+        if partial:
+            print(
+                f"{figure}: leaving out {len(partial)} point(s) with fewer than {full} "
+                "atmospheres: " + ", ".join(f"{r['curve']}@{r['x']}" for r in partial),
+                file=sys.stderr,
+            )
+            rows = [r for r in rows if int(r["n_seeds"]) == full]
+    return rows
 
 
 def _curve(rows: list[dict], name: str) -> tuple[np.ndarray, np.ndarray]:

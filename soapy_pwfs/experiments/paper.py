@@ -262,23 +262,29 @@ def _plot_sweep(fig: PaperFigure, table: list[dict], png: Path, profile: str) ->
 
     f, ax = plt.subplots(figsize=(6.4, 4.2))
     column = PLOT_AXES[fig.x_plot]
+    n_full = max(r["n_seeds"] for r in table)
     for curve in dict.fromkeys(r["curve"] for r in table):
         rows = [r for r in table if r["curve"] == curve]
         x = np.array([r[column] for r in rows])
         y = np.array([r["strehl_mean"] for r in rows])
         lo = y - np.array([r["strehl_min"] for r in rows])
         hi = np.array([r["strehl_max"] for r in rows]) - y
-        ax.errorbar(x, y, yerr=[lo, hi], marker="o", ms=3, capsize=2, label=curve)
+        bars = ax.errorbar(x, y, yerr=[lo, hi], marker="o", ms=3, capsize=2, label=curve)
+        # a campaign in progress: points that do not have every atmosphere yet, hollow
+        partial = np.array([r["n_seeds"] < n_full for r in rows])
+        if partial.any():
+            ax.plot(x[partial], y[partial], "o", ms=6, mfc="white", color=bars[0].get_color())
     if fig.x_log:
         ax.set_xscale("log")
     ax.set_xlabel(fig.x_label)
     ax.set_ylabel("long-exposure Strehl at 1650 nm")
     ax.set_ylim(0, 1)
     ax.grid(alpha=0.3)
-    n = max(r["n_seeds"] for r in table)
     frames = table[0]["frames"]
+    hollow = "; hollow: fewer so far" if any(r["n_seeds"] < n_full for r in table) else ""
     ax.set_title(
-        f"{fig.title}\n({profile} profile: {n} atmosphere(s), {frames} frames; bars: range)",
+        f"{fig.title}\n({profile} profile: {n_full} atmosphere(s), {frames} frames; "
+        f"bars: range{hollow})",
         fontsize=9,
     )
     ax.legend(fontsize=7)

@@ -200,12 +200,12 @@ def cmd_run(args) -> int:
     """Build, run and write a run folder."""
     from soapy_pwfs.info import derived_quantities
     from soapy_pwfs.loop import Simulation
-    from soapy_pwfs.outputs import check_run_folder, write_run
+    from soapy_pwfs.outputs import check_run_folder, run_folder_bytes, write_run
 
     config = _load(args)
     derived = derived_quantities(config)
     out = Path(args.out) if args.out else Path("runs") / f"{config.name}_seed{config.seed}"
-    check_run_folder(out)  # before anything is computed
+    check_run_folder(out, run_folder_bytes(config))  # before anything is computed
     print(f"soapy_pwfs run: {args.config} -> {out}", file=sys.stderr)
     t0 = time.perf_counter()
     sim = Simulation(config, progress=Progress("calibration (modes)"))
@@ -216,10 +216,24 @@ def cmd_run(args) -> int:
     )
     bar = Progress("closed loop (frames)")
     result = sim.run(on_frame=lambda k, n, s: bar(k + 1, n, f"Strehl {s:.3f}"))
-    write_run(
-        out, sim.components, result, derived, figures=config.output.figures and not args.no_figures
-    )
     summary = result.summary(config.loop.burn_in_frames)
+    try:
+        write_run(
+            out,
+            sim.components,
+            result,
+            derived,
+            figures=config.output.figures and not args.no_figures,
+        )
+    except OutputError:
+        # The disk filled up (or the folder went) while the run was being written:
+        # the numbers of the finished run still reach the user.
+        rescued = json.dumps({"out": str(out), "seed": config.seed, **summary}, default=str)
+        print(
+            f"soapy_pwfs: the run finished but was not saved; its summary: {rescued}",
+            file=sys.stderr,
+        )
+        raise
     if result.empty_frames:
         _warn(
             f"{result.empty_frames} of {len(result.strehl)} frames had no detected counts: "

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import platform
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -33,17 +34,41 @@ from soapy_pwfs.cache import (
     staging_folder,
 )
 from soapy_pwfs.config.loader import dump_config
+from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError, OutputError
+from soapy_pwfs.info import derived_quantities
 from soapy_pwfs.telemetry import LoopResult
 
 #: Files that make a folder a run folder (which a new run may replace).
 RUN_FOLDER_FILES = ("summary.json", "telemetry.npz", "config.yaml")
+#: Figures, config and summary of a run folder, above its telemetry arrays (bytes).
+RUN_FOLDER_FIXED_BYTES = 8 * 2**20
 
 
-def check_run_folder(out: Path) -> Path:
+def run_folder_bytes(config: SimulationConfig) -> int:
+    """Upper estimate of the size on disk of ``config``'s run folder, in bytes.
+
+    The float32 telemetry counted uncompressed (random-looking numbers do not
+    compress): with ``output.save_modal_telemetry``, true and measured modes and each
+    band's reconstruction per frame; the on-line optical gains; the long-exposure PSF
+    and the last detector frames; plus :data:`RUN_FOLDER_FIXED_BYTES` for figures,
+    config and summary.
+    """
+    sampling = derived_quantities(config)["sampling"]
+    frames, n_modes = config.loop.frames, config.dm.n_modes
+    n_bands = len(config.wfs.wavelengths_nm)
+    modal_arrays = (2 + n_bands if config.output.save_modal_telemetry else 0) + n_bands
+    science_px = sampling["phase_px_across_pupil"] * config.science.padding
+    images = science_px**2 + n_bands * sampling["detector_frame_px"] ** 2
+    return 4 * (frames * (4 + n_modes * modal_arrays) + images) + RUN_FOLDER_FIXED_BYTES
+
+
+def check_run_folder(out: Path, needed_bytes: int = 0) -> Path:
     """Check that ``out`` can become a run folder, before anything is computed.
 
-    Creates missing parent folders and proves the parent writable.
+    Creates missing parent folders and proves the parent writable; with
+    ``needed_bytes`` (see :func:`run_folder_bytes`), also that its disk has room, so
+    that a long run is not lost to a full disk at its end.
 
     Raises
     ------
@@ -71,6 +96,14 @@ def check_run_folder(out: Path) -> Path:
         raise ConfigError(
             "--out", f"cannot write in {out.parent} ({exc.strerror or exc}); choose another path"
         ) from None
+    free = shutil.disk_usage(out.parent).free
+    if needed_bytes and free < needed_bytes:
+        raise ConfigError(
+            "--out",
+            f"{out.parent} has {free / 2**20:.0f} MiB free and this run folder needs about "
+            f"{needed_bytes / 2**20:.0f} MiB: free some space, choose another --out, or set "
+            "output.save_modal_telemetry=false (the per-frame modal arrays are most of it)",
+        )
     remove_dead_staging(out)
     return out
 

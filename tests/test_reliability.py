@@ -260,6 +260,8 @@ def test_a_failure_while_writing_leaves_nothing_that_looks_complete(tmp_path, mo
     assert cli.main(["run", cfg, "--out", str(out), "--no-figures"]) == 3
     err = capsys.readouterr().err
     assert "No space left on device" in err and str(out) in err and "Traceback" not in err
+    rescued = json.loads(err.split("its summary: ", 1)[1].splitlines()[0])
+    assert 0 < rescued["long_exposure_strehl"] <= 1 and rescued["out"] == str(out)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["small.yaml"]
     monkeypatch.setattr(soapy_pwfs.outputs.np, "savez_compressed", real)
     assert cli.main(["run", cfg, "--out", str(out), "--no-figures"]) == 0
@@ -276,6 +278,43 @@ def test_a_rerun_replaces_the_run_folder_whole(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "summary.json", "telemetry.npz"]
     assert json.loads((out / "summary.json").read_text())["seed"] == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run", "small.yaml"]
+
+
+def test_a_disk_too_full_for_the_run_folder_is_refused_before_set_up(tmp_path, monkeypatch, capsys):
+    """The free space is checked against the run folder's size before anything runs."""
+    import collections
+
+    import soapy_pwfs.loop
+    import soapy_pwfs.outputs
+
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr(
+        soapy_pwfs.outputs.shutil, "disk_usage", lambda path: usage(2**30, 2**30 - 2**20, 2**20)
+    )
+
+    def no_set_up(*args, **kwargs):
+        raise AssertionError("the simulation was built before the disk check")
+
+    monkeypatch.setattr(soapy_pwfs.loop.Simulation, "__init__", no_set_up)
+    cfg, out = _run_cfg(tmp_path), tmp_path / "run"
+    assert cli.main(["run", cfg, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and "1 MiB free" in err and "save_modal_telemetry" in err
+
+
+def test_the_run_folder_size_estimate_bounds_the_written_folder(tmp_path):
+    """An upper bound, and not a loose one: the telemetry arrays are most of it."""
+    from soapy_pwfs.config import load_config
+    from soapy_pwfs.outputs import RUN_FOLDER_FIXED_BYTES, run_folder_bytes
+
+    cfg, out = _run_cfg(tmp_path, frames=60), tmp_path / "run"
+    assert cli.main(["run", cfg, "--out", str(out), "--seed", "1"]) == 0
+    written = sum(p.stat().st_size for p in out.iterdir())
+    estimate = run_folder_bytes(load_config(cfg))
+    assert written <= estimate
+    telemetry = (out / "telemetry.npz").stat().st_size
+    arrays_estimate = estimate - RUN_FOLDER_FIXED_BYTES
+    assert 0.5 * arrays_estimate <= telemetry <= arrays_estimate
 
 
 def test_a_killed_writer_leaves_its_staging_folder_cleaned_next_time(tmp_path):

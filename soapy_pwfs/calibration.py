@@ -4,7 +4,8 @@ on-line optical-gain compensation (issue 13).
 The interaction matrix itself is measured by
 :meth:`soapy_pwfs.sensor.PyramidSensor.interaction_matrix` and inverted by
 :mod:`soapy_pwfs.control.reconstructor`; this module assembles what a run needs on
-top of them, once per run, before the first frame.
+top of them before the first frame (the per-band pseudo-inverses once per simulation,
+shared by its per-band telemetry and its optical-gain compensation).
 """
 
 from __future__ import annotations
@@ -37,8 +38,14 @@ def band_control_matrices(components: Components) -> list[tuple[slice, np.ndarra
     ]
 
 
-def gain_compensation(components: Components) -> GainCompensation | None:
-    """On-line optical-gain estimation and compensation, or None (issue 13)."""
+def gain_compensation(
+    components: Components, band_matrices: list[np.ndarray] | None = None
+) -> GainCompensation | None:
+    """On-line optical-gain estimation and compensation, or None (issue 13).
+
+    ``band_matrices``: each band's pseudo-inverse (:func:`band_control_matrices`)
+    when the caller has made them already; default: made here.
+    """
     ctl = components.config.control
     if ctl.optical_gain_compensation == "none":
         return None
@@ -47,7 +54,12 @@ def gain_compensation(components: Components) -> GainCompensation | None:
     variance = sensor.slope_noise_variance()
     weights = 1.0 / np.sqrt(variance) if sensor.scheme.noise_weighted else None
     compensation = GainCompensation(
-        rows, components.interaction, None, ctl.optical_gain_compensation, weights
+        rows,
+        components.interaction,
+        None,
+        ctl.optical_gain_compensation,
+        weights,
+        band_matrices=band_matrices,
     )
     if not components.config.detector.photon_noise:
         variance = np.zeros_like(variance)

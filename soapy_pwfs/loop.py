@@ -129,7 +129,7 @@ class Simulation:
         rng = np.random.default_rng([cfg.seed if seed is None else seed, 2])
         ctl = cfg.control
         integrator = Integrator(c.dm.n_modes, ctl.gain, ctl.delay_frames, ctl.leak)
-        reconstruction = _Reconstruction(c, integrator)
+        reconstruction = _Reconstruction(c, integrator, self.band_matrices)
         keep_modes = cfg.output.save_modal_telemetry if modal_telemetry is None else modal_telemetry
         bands = self.band_matrices() if keep_modes else []
         telemetry = _ModalTelemetry(c, n_frames, keep_modes, bands, reconstruction)
@@ -186,18 +186,30 @@ class _Reconstruction:
     """Slopes -> modal estimate (nm RMS): the control matrix, or the on-line
     optical-gain compensation when the configuration asks for it (issue 13)."""
 
-    def __init__(self, components: Components, integrator: Integrator) -> None:
+    def __init__(
+        self,
+        components: Components,
+        integrator: Integrator,
+        band_matrices: Callable[[], list[tuple[slice, np.ndarray]]],
+    ) -> None:
         # float32 halves the matrix-vector product; slopes carry ~1e-4 photon noise.
         self.matrix = components.control.matrix.astype(np.float32)
-        self.compensation = gain_compensation(components)
+        self.compensation = None
+        if components.config.control.optical_gain_compensation != "none":
+            # the simulation's per-band pseudo-inverses: made once, shared with the
+            # per-band telemetry (one band: none, the compensation makes its own)
+            shared = [matrix for _, matrix in band_matrices()] or None
+            self.compensation = gain_compensation(components, shared)
         self.integrator = integrator
         self._applied = integrator.commands  # the previous frame's (DM steps for the gains)
+        #: (bands, modes) this frame's per-band estimates, when the compensation made them
+        self.band_modes: np.ndarray | None = None
 
     def estimate(self, slopes: np.ndarray, commands: np.ndarray) -> np.ndarray:
         """Modal estimate of one frame's slopes; ``commands``: those applied this frame."""
         compensation = self.compensation
         if compensation is not None:
-            compensation.update(slopes, commands - self._applied)
+            self.band_modes = compensation.update(slopes, commands - self._applied)
             self._applied = commands
             if compensation.mode == "reconstructor":
                 return compensation.reconstruct(slopes)
@@ -234,6 +246,7 @@ class _ModalTelemetry:
             if self.band_matrices
             else None
         )
+        self.reconstruction = reconstruction
         self.compensation = reconstruction.compensation
         self.gains = (
             np.zeros((n_frames, len(self.compensation.rows), n_modes), np.float32)
@@ -248,7 +261,11 @@ class _ModalTelemetry:
         if self.keep_modes:
             self.measured[k] = estimate
         if self.band_matrices:
-            side.submit_telemetry(self._record_bands, k, slopes)
+            if self.reconstruction.band_modes is not None:
+                # the compensation's band estimates are the same products, made already
+                self.band_measured[k] = self.reconstruction.band_modes
+            else:
+                side.submit_telemetry(self._record_bands, k, slopes)
 
     def _record_bands(self, k: int, slopes: np.ndarray) -> None:
         for b, (rows, matrix) in enumerate(self.band_matrices):

@@ -175,6 +175,20 @@ def test_estimate_only_leaves_the_loop_unchanged():
     b = Simulation(tracked).run()
     assert np.array_equal(a.strehl, b.strehl)
     assert a.estimated_optical_gains is None and b.estimated_optical_gains.shape == (60, 2, 30)
+    # the compensation's per-band estimates are the telemetry's, from the same matrices
+    # (a run without it computes them on its own, on a side thread)
+    assert np.array_equal(a.band_measured_modes_nm, b.band_measured_modes_nm)
+
+
+def test_compensation_takes_one_band_matrix_per_band():
+    c = build(_two_band())
+    rows = c.sensor.channel_slices
+    given = [np.linalg.pinv(c.interaction[r]) for r in rows]
+    comp = GainCompensation(rows, c.interaction, _Fixed(np.ones((2, 30))), band_matrices=given)
+    for kept, matrix in zip(comp.band_matrices, given, strict=True):
+        assert np.array_equal(kept, matrix.astype(np.float32))
+    with pytest.raises(ValueError, match="1 band matrices for 2 bands"):
+        GainCompensation(rows, c.interaction, _Fixed(np.ones((2, 30))), band_matrices=given[:1])
 
 
 def test_compensation_needs_separate_bands():

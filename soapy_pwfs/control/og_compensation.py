@@ -48,6 +48,10 @@ class GainCompensation:
         (n_slopes,) slope weights of the scheme (``weighted``: 1 / noise std).
     update_every : int
         Frames between rebuilds of the compensated reconstructor.
+    band_matrices : sequence of numpy.ndarray, optional
+        (n_modes, rows) pseudo-inverse of each band's rows of ``interaction``, when
+        the caller has them already (a simulation's per-band telemetry uses the same
+        ones); default: computed here.
     """
 
     def __init__(
@@ -58,6 +62,7 @@ class GainCompensation:
         mode: str = "reconstructor",
         row_weights: np.ndarray | None = None,
         update_every: int = 10,
+        band_matrices: Sequence[np.ndarray] | None = None,
     ) -> None:
         if mode not in MODES[1:]:
             raise ValueError(f"mode must be one of {list(MODES[1:])} (got {mode!r})")
@@ -68,7 +73,13 @@ class GainCompensation:
         h = np.asarray(interaction, dtype=float)
         w2 = np.ones(h.shape[0]) if row_weights is None else np.asarray(row_weights) ** 2
         # each band's own pseudo-inverse on its own slopes (what the estimator reads)
-        self.band_matrices = [np.linalg.pinv(h[r]).astype(np.float32) for r in self.rows]
+        if band_matrices is None:
+            band_matrices = [np.linalg.pinv(h[r]) for r in self.rows]
+        if len(band_matrices) != len(self.rows):
+            raise ValueError(
+                f"{len(band_matrices)} band matrices for {len(self.rows)} bands of slope rows"
+            )
+        self.band_matrices = [np.asarray(m, dtype=np.float32) for m in band_matrices]
         # H_b^T W_b per band, and the normal matrices A_b
         self.projectors = [(h[r] * w2[r, None]).T.astype(np.float32) for r in self.rows]
         self.normals = [h[r].T @ (h[r] * w2[r, None]) for r in self.rows]

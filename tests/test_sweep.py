@@ -417,3 +417,119 @@ def test_a_sweep_point_runs_its_loop_without_modal_telemetry(tmp_path, monkeypat
     monkeypatch.setattr(Simulation, "run", spy)
     run_sweep(_base(tmp_path), {}, seeds=1, out_dir=tmp_path / "s")
     assert seen == [False]
+
+
+def _stored_by_magnitude(store) -> dict[float, object]:
+    import json
+
+    return {
+        json.loads(p.read_text())["config"]["photometry"]["magnitude"]: p
+        for p in store.glob("*.json")
+    }
+
+
+def _claim_file(store, stored_path, pid: int):
+    import json
+    import socket
+    import time
+
+    from soapy_pwfs.experiments.store_claims import claim_path
+
+    path = claim_path(store, stored_path.stem)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"host": socket.gethostname(), "pid": pid, "started": time.time()}))
+    return path
+
+
+def _counting_run_point(monkeypatch):
+    import soapy_pwfs.experiments.sweep as sweep
+
+    calls = []
+    original = sweep.run_point
+
+    def counted(base, point, *args, **kwargs):
+        calls.append(dict(point.labels))
+        return original(base, point, *args, **kwargs)
+
+    monkeypatch.setattr(sweep, "run_point", counted)
+    monkeypatch.setattr(sweep, "CLAIM_POLL_S", 0.05)
+    return calls
+
+
+def test_a_run_another_process_is_computing_is_deferred_then_taken_from_the_store(
+    tmp_path, monkeypatch
+):
+    """Its claim makes this sweep run its other points first and then wait for the
+    owner to store it, instead of computing it a second time."""
+    import shutil
+    import subprocess
+
+    cfg, store, other = _base(tmp_path), tmp_path / "store", tmp_path / "other_store"
+    grid = {"photometry.magnitude": [6.0, 14.0]}
+    run_sweep(cfg, grid, seeds=1, out_dir=tmp_path / "a", store=other)
+    finished_elsewhere = _stored_by_magnitude(other)[6.0]
+    owner = subprocess.Popen(["sleep", "60"])
+    try:
+        claim = _claim_file(store, finished_elsewhere, owner.pid)
+        lines: list[str] = []
+
+        def progress(line: str) -> None:
+            lines.append(line)
+            if line.startswith("sweep: waiting for 1 run"):  # the owner finishes it
+                shutil.copy(finished_elsewhere, store / finished_elsewhere.name)
+                claim.unlink()
+
+        calls = _counting_run_point(monkeypatch)
+        rows = run_sweep(cfg, grid, seeds=1, out_dir=tmp_path / "b", store=store, progress=progress)
+    finally:
+        owner.kill()
+        owner.wait()
+    assert [c["photometry.magnitude"] for c in calls] == [14.0]  # the claimed one not run
+    assert sorted(r["photometry.magnitude"] for r in rows) == [6.0, 14.0]
+    assert any(line.startswith("sweep: waiting for 1 run") for line in lines)
+    assert list((store / "claims").iterdir()) == []
+
+
+def test_a_claim_whose_process_is_gone_is_taken_over(tmp_path, monkeypatch):
+    import subprocess
+
+    cfg, store, other = _base(tmp_path), tmp_path / "store", tmp_path / "other_store"
+    grid = {"photometry.magnitude": [6.0, 14.0]}
+    run_sweep(cfg, grid, seeds=1, out_dir=tmp_path / "a", store=other)
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    _claim_file(store, _stored_by_magnitude(other)[6.0], dead.pid)
+    calls = _counting_run_point(monkeypatch)
+    rows = run_sweep(cfg, grid, seeds=1, out_dir=tmp_path / "b", store=store)
+    assert sorted(c["photometry.magnitude"] for c in calls) == [6.0, 14.0]
+    assert len(rows) == 2 and list((store / "claims").iterdir()) == []
+    assert sorted(_stored_by_magnitude(store)) == [6.0, 14.0]
+
+
+def test_claims_torn_or_from_another_host_expire(tmp_path):
+    import json
+    import os
+    import time
+
+    from soapy_pwfs.experiments.store_claims import (
+        CLAIM_MAX_AGE_S,
+        TORN_CLAIM_GRACE_S,
+        claim_is_live,
+        release,
+        try_claim,
+    )
+
+    torn = tmp_path / "torn.claim"
+    torn.write_text("")  # created, not yet written
+    assert claim_is_live(torn)
+    old = time.time() - 2 * TORN_CLAIM_GRACE_S
+    os.utime(torn, (old, old))
+    assert not claim_is_live(torn)
+    far = tmp_path / "far.claim"
+    far.write_text(json.dumps({"host": "elsewhere.invalid", "pid": 1, "started": time.time()}))
+    assert claim_is_live(far)
+    assert not claim_is_live(far, now=time.time() + 2 * CLAIM_MAX_AGE_S)
+    mine = try_claim(tmp_path, "0123456789abcdef")
+    assert mine is not None and json.loads(mine.read_text())["pid"] == os.getpid()
+    release(mine)
+    assert not mine.exists()

@@ -48,6 +48,7 @@ from soapy_pwfs.config.loader import (
     read_config_mapping,
 )
 from soapy_pwfs.errors import ConfigError
+from soapy_pwfs.experiments.store_claims import CLAIMS_FOLDER, process_alive, release, try_claim
 from soapy_pwfs.loop import Simulation
 from soapy_pwfs.preflight import check_output_dir, check_resources
 
@@ -352,24 +353,14 @@ def _worker_init(sweep_pid: int) -> None:
         # The parent is the sweep (fork) or its fork server, which ends with the sweep.
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))
     parent = os.getppid()
-    if not _alive(sweep_pid):  # the sweep died before prctl took effect
+    if not process_alive(sweep_pid):  # the sweep died before prctl took effect
         os._exit(1)
     threading.Thread(target=_watch_parent, args=(sweep_pid, parent), daemon=True).start()
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # pragma: no cover - exists, another user's
-        return True
-    return True
-
-
 def _watch_parent(sweep_pid: int, parent: int, period_s: float = 0.5) -> None:
     """Portable fallback of PR_SET_PDEATHSIG: exit when reparented or the sweep is gone."""
-    while os.getppid() == parent and _alive(sweep_pid):
+    while os.getppid() == parent and process_alive(sweep_pid):
         time.sleep(period_s)
     os._exit(1)  # the point in progress is unwritten (writes are atomic renames)
 
@@ -480,12 +471,18 @@ def run_sweep(
         report(f"[{len(rows)}/{len(points)}] {_point_labels(row)}{clock.tick()}")
 
     if scheduler == "serial":
-        # Another sweep sharing the store may have made a point since this one started.
+        # Another sweep sharing the store may have made a point since this one started,
+        # or be making it now (its claim): the point is then deferred, not run twice.
         def made_meanwhile(point: SweepPoint) -> dict | None:
             row = _stored_run(store, fingerprint(configs[point.point_id]))
             return None if row is None else _relabel(row, point)
 
-        _run_serial(base, todo, frames, str(out_dir), finished, made_meanwhile)
+        def claim(point: SweepPoint) -> Path | bool:
+            if store is None:
+                return True
+            return try_claim(store, fingerprint(configs[point.point_id])) or False
+
+        _run_serial(base, todo, frames, str(out_dir), finished, made_meanwhile, claim, report)
     else:
         runner = _run_processes if scheduler == "processes" else _run_dask
         runner(scheduler, base, todo, frames, str(out_dir), finished)
@@ -696,13 +693,43 @@ def _point_labels(row: Mapping[str, Any]) -> str:
     return ", ".join(f"{k}={row[k]}" for k in row if k not in NESTED_KEYS and k not in _UNLABELLED)
 
 
-def _run_serial(base, todo, frames, out_dir, finished, made_meanwhile) -> None:
-    for point in todo:
-        row = made_meanwhile(point)
-        if row is not None:
-            finished(row, stored=True)
-        else:
-            finished(run_point(base, point, frames, out_dir))
+#: How often a serial sweep looks for runs that other processes are computing (s).
+CLAIM_POLL_S = 5.0
+
+
+def _run_serial(
+    base, todo, frames, out_dir, finished, made_meanwhile, claim, report: Report
+) -> None:
+    """Run ``todo`` in order; points claimed by another process go last, and are taken
+    from the store once it has them (or run here if their claim goes stale)."""
+    pending = list(todo)
+    while pending:
+        deferred = []
+        for point in pending:
+            row = made_meanwhile(point)
+            if row is not None:
+                finished(row, stored=True)
+                continue
+            held = claim(point)
+            if held is False:
+                deferred.append(point)
+                continue
+            try:
+                # stored between the look above and the claim: take it
+                row = made_meanwhile(point)
+                if row is not None:
+                    finished(row, stored=True)
+                else:
+                    finished(run_point(base, point, frames, out_dir))
+            finally:
+                release(held if isinstance(held, Path) else None)
+        if len(deferred) == len(pending):
+            report(
+                f"sweep: waiting for {len(deferred)} run(s) that another process is computing "
+                f"(claims in {CLAIMS_FOLDER}/ of the store)"
+            )
+            time.sleep(CLAIM_POLL_S)
+        pending = deferred
 
 
 def _run_processes(scheduler, base, todo, frames, out_dir, finished) -> None:

@@ -703,6 +703,7 @@ def _run_serial(
     """Run ``todo`` in order; points claimed by another process go last, and are taken
     from the store once it has them (or run here if their claim goes stale)."""
     pending = list(todo)
+    waiting_for = 0  # reported once per change, not at every poll
     while pending:
         deferred = []
         for point in pending:
@@ -724,10 +725,12 @@ def _run_serial(
             finally:
                 release(held if isinstance(held, Path) else None)
         if len(deferred) == len(pending):
-            report(
-                f"sweep: waiting for {len(deferred)} run(s) that another process is computing "
-                f"(claims in {CLAIMS_FOLDER}/ of the store)"
-            )
+            if len(deferred) != waiting_for:
+                report(
+                    f"sweep: waiting for {len(deferred)} run(s) that another process is "
+                    f"computing (claims in {CLAIMS_FOLDER}/ of the store)"
+                )
+                waiting_for = len(deferred)
             time.sleep(CLAIM_POLL_S)
         pending = deferred
 

@@ -205,7 +205,7 @@ def cmd_run(args) -> int:
     config = _load(args)
     derived = derived_quantities(config)
     out = Path(args.out) if args.out else Path("runs") / f"{config.name}_seed{config.seed}"
-    check_run_folder(out, run_folder_bytes(config))  # before anything is computed
+    check_run_folder(out, run_folder_bytes(config, derived))  # before anything is computed
     print(f"soapy_pwfs run: {args.config} -> {out}", file=sys.stderr)
     t0 = time.perf_counter()
     sim = Simulation(config, progress=Progress("calibration (modes)"))

@@ -45,16 +45,17 @@ RUN_FOLDER_FILES = ("summary.json", "telemetry.npz", "config.yaml")
 RUN_FOLDER_FIXED_BYTES = 8 * 2**20
 
 
-def run_folder_bytes(config: SimulationConfig) -> int:
+def run_folder_bytes(config: SimulationConfig, derived: dict | None = None) -> int:
     """Upper estimate of the size on disk of ``config``'s run folder, in bytes.
 
     The float32 telemetry counted uncompressed (random-looking numbers do not
     compress): with ``output.save_modal_telemetry``, true and measured modes and each
     band's reconstruction per frame; the on-line optical gains; the long-exposure PSF
     and the last detector frames; plus :data:`RUN_FOLDER_FIXED_BYTES` for figures,
-    config and summary.
+    config and summary. ``derived``: :func:`~soapy_pwfs.info.derived_quantities` of
+    ``config`` when the caller has it already.
     """
-    sampling = derived_quantities(config)["sampling"]
+    sampling = (derived if derived is not None else derived_quantities(config))["sampling"]
     frames, n_modes = config.loop.frames, config.dm.n_modes
     n_bands = len(config.wfs.wavelengths_nm)
     modal_arrays = (2 + n_bands if config.output.save_modal_telemetry else 0) + n_bands

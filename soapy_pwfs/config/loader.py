@@ -361,6 +361,35 @@ def config_to_dict(config: Any) -> Any:
     return config
 
 
+def _field_default(f: dataclasses.Field) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return dataclasses.MISSING
+
+
+def fingerprint_dict(config: Any) -> Any:
+    """The canonical form a run's fingerprint hashes: :func:`config_to_dict` without
+    the keys added after the first campaign (``since`` in the schema) that hold their
+    default.
+
+    So adding a key at a neutral default leaves every stored run valid: a run that does
+    not use the new key hashes to what it hashed to before the key existed.
+    """
+    if dataclasses.is_dataclass(config):
+        out = {}
+        for f in dataclasses.fields(config):
+            value = getattr(config, f.name)
+            if f.metadata.get("since") and value == _field_default(f):
+                continue
+            out[f.name] = fingerprint_dict(value)
+        return out
+    if isinstance(config, tuple):
+        return [fingerprint_dict(v) for v in config]
+    return config
+
+
 def dump_config(config: SimulationConfig) -> str:
     """YAML text of a resolved configuration (every key, defaults included)."""
     return yaml.safe_dump(config_to_dict(config), sort_keys=False)

@@ -5,8 +5,11 @@ Every field has metadata: ``doc`` (meaning), ``unit`` and optional bounds (``ge`
 registered members are the allowed values, ``per_band=True`` marks a list that may hold
 one value for all bands (the loader repeats it, so code downstream sees one per band),
 and a section with ``family`` metadata takes its dataclass from the member its
-``type`` names. ``docs/configuration.md`` is generated from
-these (``python -m soapy_pwfs.config.docs``) and a test keeps it in sync.
+``type`` names. ``since`` (a schema revision, see :data:`SCHEMA_REVISION`) marks a key
+added after the first campaign of record: at its default it is left out of a run's
+fingerprint, so stored results stay valid when the schema grows (``fingerprint_dict``).
+``docs/configuration.md`` is generated from these (``python -m soapy_pwfs.config.docs``)
+and a test keeps it in sync.
 """
 
 from __future__ import annotations
@@ -14,9 +17,18 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+#: Revision of the schema. Revision 1 is the schema of the first campaign of record
+#: (results/paper/store), whose keys carry no ``since``; a key added later carries
+#: ``since=<the revision that added it>`` (today's: this value).
+SCHEMA_REVISION = 2
+
 
 def spec(default: Any, doc: str, unit: str = "", **bounds: Any) -> Any:
-    """A dataclass field with documentation, unit and validation bounds."""
+    """A dataclass field with documentation, unit and validation bounds.
+
+    ``since=N`` (N > 1) marks a key added in schema revision N: a run that leaves it
+    at ``default`` keeps the fingerprint it had before the key existed.
+    """
     meta = {"doc": doc, "unit": unit, **bounds}
     if isinstance(default, (list, tuple)) and not isinstance(default, str):
         value = tuple(default)

@@ -45,6 +45,7 @@ from soapy_pwfs.config.loader import (
     apply_override,
     config_from_dict,
     config_to_dict,
+    fingerprint_dict,
     read_config_mapping,
 )
 from soapy_pwfs.errors import ConfigError
@@ -136,9 +137,10 @@ MODEL_REVISION = 0
 
 
 def fingerprint(config) -> str:
-    """Hash of everything that determines a point's result: resolved configuration,
-    package version and :data:`MODEL_REVISION`."""
-    payload = {"config": config_to_dict(config), "version": __version__}
+    """Hash of everything that determines a point's result: resolved configuration
+    (its canonical form, :func:`~soapy_pwfs.config.loader.fingerprint_dict`), package
+    version and :data:`MODEL_REVISION`."""
+    payload = {"config": fingerprint_dict(config), "version": __version__}
     if MODEL_REVISION:
         payload["model_revision"] = MODEL_REVISION
     return hash_inputs(payload)

@@ -1,0 +1,64 @@
+"""Run fingerprints survive a schema that grows (issue 21).
+
+A stored run is reused on its fingerprint alone (results/paper/store). A key added to
+the schema at a neutral default must therefore leave every stored fingerprint as it
+was: keys marked ``since`` are left out of the fingerprint while at their default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+from soapy_pwfs.config import config_from_dict, load_config
+from soapy_pwfs.config.schema import ControlConfig, spec
+from soapy_pwfs.experiments.sweep import fingerprint
+
+ROOT = Path(__file__).resolve().parents[1]
+STORE = ROOT / "results" / "paper" / "store"
+
+
+def _stored_runs() -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted(STORE.glob("*.json"))]
+
+
+def _with_new_control_key(config, value, since: int | None = 2):
+    """``config`` whose control section has one more key (as a later schema would)."""
+    meta = {"since": since} if since else {}
+    extended = dataclasses.make_dataclass(
+        "ControlConfigNext",
+        [("modal_gains", str, spec("fixed", "A key added later.", **meta))],
+        bases=(ControlConfig,),
+        frozen=True,
+    )
+    old = {f.name: getattr(config.control, f.name) for f in dataclasses.fields(ControlConfig)}
+    return dataclasses.replace(config, control=extended(**old, modal_gains=value))
+
+
+def test_every_stored_run_keeps_its_fingerprint():
+    rows = _stored_runs()
+    assert len(rows) >= 320
+    stale = [
+        r["fingerprint"]
+        for r in rows
+        if fingerprint(config_from_dict(r["config"])) != r["fingerprint"]
+    ]
+    assert not stale, f"{len(stale)} stored runs no longer match their configuration"
+
+
+def test_a_new_key_at_its_default_leaves_stored_runs_valid():
+    for row in _stored_runs()[:40]:
+        config = config_from_dict(row["config"])
+        assert fingerprint(_with_new_control_key(config, "fixed")) == row["fingerprint"]
+
+
+def test_a_new_key_away_from_its_default_changes_the_fingerprint():
+    config = load_config(ROOT / "conf" / "pwfs_1700.yaml")
+    assert fingerprint(_with_new_control_key(config, "optimized")) != fingerprint(config)
+
+
+def test_a_key_without_since_would_orphan_the_store():
+    # what the mechanism prevents: the same key without ``since`` changes every hash
+    config = load_config(ROOT / "conf" / "pwfs_1700.yaml")
+    assert fingerprint(_with_new_control_key(config, "fixed", since=None)) != fingerprint(config)

@@ -2,11 +2,11 @@
 
 The public face (nothing else is promised): :class:`Pyramid`,
 :class:`PolychromaticPyramid`, :class:`MKIDDetector`, :class:`Simulation` and
-:func:`load_config`.
+:func:`load_config` (a configuration checked completely: schema and combinations).
 """
 
 from soapy_pwfs._version import __version__
-from soapy_pwfs.config import load_config
+from soapy_pwfs.assembly import load_config
 from soapy_pwfs.detectors.mkid import MKIDDetector
 from soapy_pwfs.loop import Simulation
 from soapy_pwfs.optics.polychromatic import PolychromaticPyramid

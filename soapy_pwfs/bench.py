@@ -43,19 +43,15 @@ from pathlib import Path
 
 import numpy as np
 
-from soapy_pwfs.build import build_detector, build_optics
+from soapy_pwfs.assembly import load_config, load_plan
+from soapy_pwfs.assembly.build import build_atmosphere, build_detector, build_optics, build_sensor
 from soapy_pwfs.cache import WisdomFile, atomic_write_text
-from soapy_pwfs.config import load_config
-from soapy_pwfs.control.schemes import make_scheme
 from soapy_pwfs.detectors.mkid import PhotonStream
 from soapy_pwfs.loop import Simulation
 from soapy_pwfs.optics import PolychromaticPyramid, make_geometry
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.submodulation import SubModulatedPyramid
-from soapy_pwfs.photometry import photons_for
-from soapy_pwfs.sensor import PyramidSensor
 from soapy_pwfs.stream.builders import FixedExposureBuilder
-from soapy_pwfs.stream.loop import stream_atmosphere
 from soapy_pwfs.threads import single_threaded_blas
 
 Report = Callable[[str], None]
@@ -308,7 +304,7 @@ def loop_overhead(sim: Simulation, rounds: int = 5, frames: int = 20) -> dict:
         ``loop_frame_ms`` and ``loop_wfs_frame_ms`` (medians over rounds),
         ``loop_over_wfs`` (median of the rounds' ratios) and ``loop_over_wfs_rounds``.
     """
-    pyramid = sim.components.pyramid
+    pyramid = sim.components.optics
     opd = sim.components.atmosphere.opd_nm()
     loop_ms, wfs_ms = [], []
     for _ in range(rounds):
@@ -604,21 +600,22 @@ def stream_case(magnitude: float, n_substeps: int = 4, repeats: int = 5) -> dict
     """
 
     root = Path(__file__).resolve().parents[1]
-    config = load_config(
+    plan = load_plan(
         root / "conf" / "pwfs_1700.yaml",
         {"photometry.magnitude": magnitude, "detector.dead_time_us": 10.0},
     )
-    _, pyramid = build_optics(config)
-    photons = photons_for(config)
-    detector = build_detector(config, (pyramid.geometry.detector_size_px,) * 2)
-    sensor = PyramidSensor(pyramid, detector, photons, make_scheme("single", 0, 1))
+    config = plan.config
+    _, pyramid = build_optics(plan)
+    photons = plan.photons_per_band
+    detector = build_detector(plan)
+    sensor = build_sensor(plan, pyramid, detector)
     sub = SubModulatedPyramid(pyramid, n_substeps)
     stream = PhotonStream(detector)
     n = pyramid.geometry.n_phase
     cycle_s = 1.0 / config.loop.frame_rate_hz
     sub_s = cycle_s / n_substeps
-    atm_frame = stream_atmosphere(config, n, cycle_s)
-    atm_sub = stream_atmosphere(config, n, sub_s)
+    atm_frame = build_atmosphere(config, n, cycle_s)
+    atm_sub = build_atmosphere(config, n, sub_s)
     builder = FixedExposureBuilder(detector.shape, 1, n_substeps, n_substeps, sub_s)
     rng = np.random.default_rng(0)
     state = {"j": 0, "detected": 0}

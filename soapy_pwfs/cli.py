@@ -114,29 +114,30 @@ def _warn(line: str) -> None:
     print(f"soapy_pwfs: warning: {line}", file=sys.stderr)
 
 
-def _load(args) -> object:
-    from soapy_pwfs.config import load_config
-    from soapy_pwfs.config.validate import sampling_warnings
+def _load(args):
+    """The plan of the command's configuration (``--set``, ``--frames``, ``--seed``
+    applied), checked and with its warnings printed, before anything is built."""
+    from soapy_pwfs.assembly import load_plan
 
     overrides = _parse_overrides(getattr(args, "set", []))
     if getattr(args, "frames", None) is not None:
         overrides["loop.frames"] = args.frames
     if getattr(args, "seed", None) is not None:
         overrides["seed"] = args.seed
-    config = load_config(args.config, overrides)
-    preflight.check_resources(config)
-    for line in sampling_warnings(config) + preflight.flux_warnings(config):
+    plan = load_plan(args.config, overrides)
+    preflight.check_resources(plan.config)
+    for line in plan.warnings:
         _warn(line)
-    return config
+    return plan
 
 
 def cmd_info(args) -> int:
     """Print derived quantities."""
-    from soapy_pwfs.control.schemes import control_scheme
     from soapy_pwfs.info import derived_quantities
 
-    config = _load(args)
-    info = derived_quantities(config)
+    plan = _load(args)
+    config = plan.config
+    info = derived_quantities(plan)
     if args.json:
         print(json.dumps(info, indent=2))
         return 0
@@ -180,7 +181,7 @@ def cmd_info(args) -> int:
         "outer scale and phase sampling usually does better)"
     )
     print(
-        f"scheme: {control_scheme(config).name}, detector: {config.detector.type}, "
+        f"scheme: {plan.scheme.name}, detector: {config.detector.type}, "
         f"gain {config.control.gain:g}, delay {config.control.delay_frames} frame(s)"
     )
     return 0
@@ -202,13 +203,14 @@ def cmd_run(args) -> int:
     from soapy_pwfs.loop import Simulation
     from soapy_pwfs.outputs import check_run_folder, run_folder_bytes, write_run
 
-    config = _load(args)
-    derived = derived_quantities(config)
+    plan = _load(args)
+    config = plan.config
+    derived = derived_quantities(plan)
     out = Path(args.out) if args.out else Path("runs") / f"{config.name}_seed{config.seed}"
     check_run_folder(out, run_folder_bytes(config, derived))  # before anything is computed
     print(f"soapy_pwfs run: {args.config} -> {out}", file=sys.stderr)
     t0 = time.perf_counter()
-    sim = Simulation(config, progress=Progress("calibration (modes)"))
+    sim = Simulation(plan, progress=Progress("calibration (modes)"))
     print(
         f"set-up {time.perf_counter() - t0:.1f} s "
         f"({', '.join(f'{k} {v:.1f}' for k, v in sim.components.timings_s.items())})",
@@ -318,7 +320,7 @@ def cmd_sweep(args) -> int:
         store=args.store,
     )
     if not args.no_figures:
-        from soapy_pwfs.analysis.sweep_figures import plot_sweep
+        from soapy_pwfs.experiments.sweep_figures import plot_sweep
 
         for path in plot_sweep(Path(args.out)):
             print(f"figure: {path}", file=sys.stderr)
@@ -361,9 +363,9 @@ def cmd_flux(args) -> int:
     """Magnitude -> photons per frame per band (table and figure)."""
     from soapy_pwfs.analysis.figures import magnitude_flux_figure
 
-    config = _load(args)
+    plan = _load(args)
     preflight.check_output_dir(Path(args.out))
-    for path in magnitude_flux_figure(config, Path(args.out)):
+    for path in magnitude_flux_figure(plan.config, Path(args.out)):
         print(f"wrote {path}")
     return 0
 

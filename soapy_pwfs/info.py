@@ -4,55 +4,43 @@ from __future__ import annotations
 
 import math
 
+from soapy_pwfs.assembly.plan import Plan
 from soapy_pwfs.atmosphere import r0_at_wavelength
-from soapy_pwfs.config.derived import wfs_band_modulations, wfs_geometry
 from soapy_pwfs.config.schema import SimulationConfig
-from soapy_pwfs.optics.geometry import ARCSEC_RAD, lambda_over_d_rad
 
 
-def derived_quantities(config: SimulationConfig) -> dict:
-    """Sampling, per-band optics and photometry implied by a configuration.
+def derived_quantities(plan: Plan) -> dict:
+    """Sampling, per-band optics and photometry implied by a configuration's plan.
 
     Returns
     -------
     dict
-        ``sampling`` (phase/detector/FFT sizes, focal sampling and field), ``bands``
-        (one dict per band: wavelength, r0, lambda/D, modulation radius, points,
-        photons per frame, R) and ``science`` (r0 and lambda/D at the science band).
+        ``sampling`` (the sensor's grids: for the pyramid phase/detector/FFT sizes,
+        focal sampling and field), ``bands`` (one dict per band: wavelength, r0, the
+        sensor's per-band numbers — for the pyramid lambda/D, modulation radius and
+        points —, photons per frame, R) and ``science`` (r0 and D/r0 at the science
+        band).
     """
-    from soapy_pwfs.families import detector_member
-    from soapy_pwfs.photometry import photons_for
-
+    config = plan.config
     wfs = config.wfs
-    geometry = wfs_geometry(config)
-    d = config.telescope.diameter_m
-    photons = photons_for(config)
-    resolving_powers = detector_member(config).resolving_power_per_band(wfs.wavelengths_nm)
-    modulations = wfs_band_modulations(config, geometry)
+    described = plan.wfs.describe()
+    resolving_powers = plan.detector.resolving_power_per_band(wfs.wavelengths_nm)
     bands = []
-    for i, (w, band) in enumerate(zip(wfs.wavelengths_nm, modulations, strict=True)):
+    for i, (w, own) in enumerate(zip(wfs.wavelengths_nm, described["bands"], strict=True)):
         bands.append(
             {
                 "wavelength_nm": w,
                 "r0_m": r0_at_wavelength(config.atmosphere.r0_500nm_m, w),
-                "lambda_over_d_arcsec": lambda_over_d_rad(w, d) / ARCSEC_RAD,
-                "modulation_lambda_over_d": band.modulation_lambda_over_d,
-                "modulation_points": band.n_modulation_points,
-                "photons_per_frame": float(photons[i]),
+                **own,
+                "photons_per_frame": float(plan.photons_per_band[i]),
                 "resolving_power": None if resolving_powers is None else resolving_powers[i],
             }
         )
     sci = config.science.wavelength_nm
+    d = config.telescope.diameter_m
     return {
         "sampling": {
-            "phase_px_across_pupil": geometry.n_phase,
-            "phase_pixel_m": d / geometry.n_phase,
-            "detector_pupil_px": geometry.detector_pupil_px,
-            "detector_frame_px": geometry.detector_size_px,
-            "fft_size_px": geometry.fft_size,
-            "focal_px_per_lambda_over_d": geometry.focal_px_per_lambda_over_d,
-            "focal_field_lambda_over_d": geometry.field_of_view_lambda_over_d,
-            "pupil_edge": wfs.pupil_edge,
+            **described["sampling"],
             "numerics_profile": config.numerics.profile,
         },
         "bands": bands,

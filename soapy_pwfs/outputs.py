@@ -24,8 +24,9 @@ import pyfftw
 import scipy
 
 from soapy_pwfs._version import __version__
-from soapy_pwfs.analysis.og_estimator import plot_estimated_gains
-from soapy_pwfs.build import Components
+from soapy_pwfs.analysis.og_figures import plot_estimated_gains
+from soapy_pwfs.assembly.build import Components
+from soapy_pwfs.assembly.plan import resolve
 from soapy_pwfs.cache import (
     atomic_write_text,
     probe_writable,
@@ -55,7 +56,9 @@ def run_folder_bytes(config: SimulationConfig, derived: dict | None = None) -> i
     config and summary. ``derived``: :func:`~soapy_pwfs.info.derived_quantities` of
     ``config`` when the caller has it already.
     """
-    sampling = (derived if derived is not None else derived_quantities(config))["sampling"]
+    sampling = (derived if derived is not None else derived_quantities(resolve(config)))[
+        "sampling"
+    ]
     frames, n_modes = config.loop.frames, config.dm.n_modes
     n_bands = len(config.wfs.wavelengths_nm)
     modal_arrays = (2 + n_bands if config.output.save_modal_telemetry else 0) + n_bands

@@ -23,9 +23,7 @@ import aotools
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from soapy_pwfs.config.schema import SimulationConfig
-from soapy_pwfs.config.validate import band_widths_nm
-from soapy_pwfs.errors import ConfigError, ParameterError
+from soapy_pwfs.errors import ParameterError
 
 __all__ = [
     "MAGNITUDE_RANGE",
@@ -33,7 +31,6 @@ __all__ = [
     "STANDARD_BANDS",
     "collecting_area_m2",
     "magnitude_for_photons",
-    "photons_for",
     "photons_per_frame",
     "zero_point_photons_s_m2_um",
 ]
@@ -472,34 +469,3 @@ def magnitude_for_photons(
     )
     magnitude = -2.5 * np.log10(photons / mag0_photons)
     return float(magnitude) if magnitude.ndim == 0 else magnitude
-
-
-def photons_for(config: SimulationConfig) -> np.ndarray:
-    """Mean photons per frame per band entering the WFS of a configuration.
-
-    ``photometry.photons_per_frame`` when given (one per band since the loader), else
-    :func:`photons_per_frame` of the guide star.
-
-    Raises
-    ------
-    ConfigError
-        Naming the ``photometry`` key a photometric model refuses.
-    """
-    phot = config.photometry
-    if phot.photons_per_frame is not None:
-        return np.array(phot.photons_per_frame, dtype=float)
-    try:
-        return photons_per_frame(
-            phot.magnitude,
-            config.wfs.wavelengths_nm,
-            band_widths_nm(config),
-            model=phot.model,
-            diameter_m=config.telescope.diameter_m,
-            central_obstruction=config.telescope.central_obstruction,
-            frame_time_s=1.0 / config.loop.frame_rate_hz,
-            throughput=phot.throughput,
-            temperature_k=phot.temperature_k,
-            reference_band=phot.reference_band,
-        )
-    except ParameterError as exc:
-        raise ConfigError(f"photometry.{exc.parameter}", exc.reason) from None

@@ -1,9 +1,10 @@
-"""Checks run before anything is built: resources, light, input and output paths.
+"""Checks run before anything is built: resources, input and output paths.
 
-They catch what the schema cannot (a run whose telemetry would not fit in memory, an
-output path that cannot be written, a damaged input run folder) and warn about runs
-that will compute but carry no information (frames without light). Each failure is a
-:class:`ConfigError` naming the key, option or path.
+They catch what the schema and the plan cannot (a run whose telemetry would not fit in
+memory, an output path that cannot be written, a damaged input run folder). Each
+failure is a :class:`ConfigError` naming the key, option or path. The advice about a
+configuration itself (sampling, frames without light) is the plan's
+(:attr:`soapy_pwfs.assembly.Plan.warnings`).
 """
 
 from __future__ import annotations
@@ -17,10 +18,6 @@ import numpy as np
 from soapy_pwfs.cache import probe_writable
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError
-from soapy_pwfs.families import detector_member
-
-#: Detected photons per frame below which a warning says most frames will be empty.
-LOW_SIGNAL_PHOTONS = 1.0
 
 
 def physical_memory_bytes() -> int:
@@ -67,37 +64,6 @@ def check_resources(config: SimulationConfig, memory_bytes: int | None = None) -
             f"{config.loop.frames} frames need {need / 2**30:.3g} GiB of telemetry, more than "
             f"half of this machine's {memory / 2**30:.0f} GiB; {fix}",
         )
-
-
-def expected_detected_photons(config: SimulationConfig) -> np.ndarray:
-    """Mean detected photons per frame in each band (flux times quantum efficiency)."""
-    # The CLI imports preflight at start-up (every command checks its paths first);
-    # photometry pulls in aotools (and scipy), needed only here.
-    from soapy_pwfs.photometry import photons_for
-
-    photons = photons_for(config)
-    qe = np.asarray(config.detector.quantum_efficiency, dtype=float)
-    return photons * (qe if len(qe) == len(photons) else qe[0])
-
-
-def flux_warnings(config: SimulationConfig) -> list[str]:
-    """A warning when frames will carry (almost) no signal."""
-    detected = expected_detected_photons(config)
-    total = float(detected.sum())
-    if total >= LOW_SIGNAL_PHOTONS:
-        return []
-    background = detector_member(config).has_background
-    source = (
-        "photometry.photons_per_frame"
-        if config.photometry.photons_per_frame is not None
-        else f"magnitude {config.photometry.magnitude:g}"
-    )
-    return [
-        f"photometry: {total:.3g} detected photons per frame expected ({source}): most "
-        "frames carry no signal; on a frame without "
-        "counts the slopes are 0 and the loop holds its command"
-        + ("; dark and hot-pixel counts will still drive the loop" if background else "")
-    ]
 
 
 def check_output_dir(path: Path, option: str = "--out") -> Path:

@@ -1,8 +1,10 @@
-"""The wavefront sensor as the loop sees it: optics + detector + band scheme + slopes.
+"""The wavefront sensor as the loop sees it: any sensor's optics, read by a detector.
 
-``optics`` stays pure (noiseless images that sum to 1); this module turns them into
-detected counts with the photon flux and the detector, reduces the bands with the
-chosen scheme and computes reference-subtracted slopes. Calibration goes through the
+:class:`PolychromaticSensor` wraps the noiseless optics and the signal model of any
+member of the wavefront-sensor family (``wfs.type``; the pyramid ships) with what every
+sensor shares: the photon flux of each band, the detector (its counts and its noise
+model), the band reduction (how the detected bands reach the signals) and calibration.
+``optics`` stays pure (noiseless images that sum to 1); calibration goes through the
 same path without noise, so interaction matrices match what the loop measures.
 """
 
@@ -12,59 +14,51 @@ from collections.abc import Callable
 
 import numpy as np
 
-from soapy_pwfs.control.schemes import Scheme
-from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
-from soapy_pwfs.optics.slopes import SlopeComputer, quadrant_images, valid_pixel_map
+from soapy_pwfs.families.protocols import BandReduction, Detector, SensorOptics, SignalModel
 
 ProgressCallback = Callable[[int, int], None]
 
 
-class PyramidSensor:
-    """A polychromatic pyramid read by a detector, producing one slope vector.
+class PolychromaticSensor:
+    """A wavefront sensor's optics over several bands, read by a detector: one slope vector.
 
     Parameters
     ----------
-    pyramid : PolychromaticPyramid
-        Optics (any number of bands; one band is a monochromatic sensor).
-    detector : object
-        ``expected_counts(photons)``, ``detect(photons, rng)`` and ``alive_mask``
-        (MKIDDetector or CCDDetector).
+    optics : SensorOptics
+        Noiseless images of every band (any number; one band is a monochromatic sensor).
+    signals : SignalModel
+        Detector frames -> signals (slopes), one channel per reduced band.
+    detector : Detector
+        Counts and noise model (MKIDDetector, CCDDetector, ...).
     photons_per_band : numpy.ndarray
         Mean photons per frame entering the pupil in each band.
-    scheme : Scheme
-        How bands are combined.
-    normalisation : {"global", "local"}
-    valid_threshold : float
-        Illuminated fraction for a valid pixel.
+    reduction : BandReduction
+        How the detected bands become the frames the signals are computed from.
     photon_noise : bool
         False gives noiseless (expected) frames.
     band_groups : numpy.ndarray, optional
         Measured band of each detected band: detected frames are summed into these
-        groups before the scheme (an MKID whose energy bins hold several simulated
+        groups before the reduction (an MKID whose energy bins hold several simulated
         sub-bands). None: one measured band per detected band.
     """
 
     def __init__(
         self,
-        pyramid: PolychromaticPyramid,
-        detector,
+        optics: SensorOptics,
+        signals: SignalModel,
+        detector: Detector,
         photons_per_band: np.ndarray,
-        scheme: Scheme,
-        normalisation: str = "global",
-        valid_threshold: float = 0.5,
+        reduction: BandReduction,
         photon_noise: bool = True,
         band_groups: np.ndarray | None = None,
     ) -> None:
         self.band_groups = None if band_groups is None else np.asarray(band_groups, dtype=int)
-        self.pyramid = pyramid
+        self.optics = optics
+        self.signals = signals
         self.detector = detector
         self.photons_per_band = np.asarray(photons_per_band, dtype=float)
-        self.scheme = scheme
+        self.reduction = reduction
         self.photon_noise = bool(photon_noise)
-        self.valid = valid_pixel_map(
-            pyramid.pupil, pyramid.geometry, valid_threshold, detector.alive_mask
-        )
-        self.slopes = SlopeComputer(pyramid.geometry, self.valid, normalisation)
         # Calibration (reference slopes, interaction matrix) is noiseless and normalised,
         # so a linear detector makes it independent of the absolute flux. Without any
         # light it uses one photon per band, as an internal calibration source would.
@@ -73,23 +67,26 @@ class PyramidSensor:
             if self.photons_per_band.sum() > 0
             else np.ones_like(self.photons_per_band)
         )
-        flat = np.zeros((pyramid.geometry.n_phase,) * 2)
+        flat = np.zeros(np.shape(optics.pupil))
         self.reference_frames = self.expected_frames(flat[None])[0]
         calibration_flat = self.expected_frames(flat[None], self.calibration_photons)[0]
-        self.slopes.set_reference(self.scheme.reduce(calibration_flat))
+        self.signals.set_reference(self.reduction.reduce(calibration_flat))
+
+    @property
+    def n_channels(self) -> int:
+        """Channels of the slope vector (bands after the reduction)."""
+        return self.reduction.reduce(self.reference_frames).shape[0]
 
     @property
     def n_slopes(self) -> int:
         """Length of the slope vector."""
-        n_channels = self.scheme.reduce(self.reference_frames).shape[0]
-        return n_channels * self.slopes.n_slopes
+        return self.n_channels * self.signals.n_slopes
 
     @property
     def channel_slices(self) -> list[slice]:
         """Slice of the slope vector belonging to each reduced channel (band)."""
-        n = self.slopes.n_slopes
-        count = self.scheme.reduce(self.reference_frames).shape[0]
-        return [slice(i * n, (i + 1) * n) for i in range(count)]
+        n = self.signals.n_slopes
+        return [slice(i * n, (i + 1) * n) for i in range(self.n_channels)]
 
     def expected_frames(
         self, opd_nm: np.ndarray, photons_per_band: np.ndarray | None = None
@@ -99,7 +96,7 @@ class PyramidSensor:
         ``photons_per_band`` defaults to the sensor's flux.
         """
         flux = self.photons_per_band if photons_per_band is None else photons_per_band
-        images = self.pyramid.intensities(opd_nm)
+        images = self.optics.intensities(opd_nm)
         photons = images * flux[None, :, None, None]
         return self._grouped(np.stack([self.detector.expected_counts(p) for p in photons]))
 
@@ -115,8 +112,7 @@ class PyramidSensor:
 
     def slopes_from_frames(self, frames: np.ndarray) -> np.ndarray:
         """(..., band, y, x) detected frames -> (..., n_slopes) slope vectors."""
-        reduced = self.scheme.reduce(frames)
-        values = self.slopes(reduced)  # (..., channel, 2 n_valid)
+        values = self.signals(self.reduction.reduce(frames))  # (..., channel, n)
         return values.reshape(*values.shape[:-2], -1)
 
     def measure(
@@ -125,7 +121,7 @@ class PyramidSensor:
         rng: np.random.Generator,
         after_optics: Callable[[], object] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Sense one frame: optics, detector, band scheme and slopes (the loop's one call).
+        """Sense one frame: optics, detector, band reduction and slopes.
 
         Parameters
         ----------
@@ -153,7 +149,7 @@ class PyramidSensor:
 
     def photons(self, opd_nm: np.ndarray) -> np.ndarray:
         """Mean photons per pixel arriving at the detector, (band, y, x) (the optics)."""
-        return self.pyramid.intensity(opd_nm) * self.photons_per_band[:, None, None]
+        return self.optics.intensity(opd_nm) * self.photons_per_band[:, None, None]
 
     def detect(
         self, photons: np.ndarray, rng: np.random.Generator
@@ -204,17 +200,9 @@ class PyramidSensor:
     def slope_noise_variance(self) -> np.ndarray:
         """Photon (and read) noise variance of each slope at the current flux.
 
-        For the global normalisation ``S = D / <N>`` with Poisson counts,
-        ``var(S) = (N_pixel + 4 sigma_ro^2) / <N>^2`` where ``N_pixel`` is the
-        four-pupil count at that pixel.
+        The detector's noise model (:meth:`Detector.count_variance`) of the reference
+        frames, reduced as the frames are, through the signal model.
         """
-        reduced = self.scheme.reduce(self.reference_frames)
-        quads = quadrant_images(reduced, self.pyramid.geometry)[..., self.valid]
-        total = quads.sum(axis=-2)  # (channel, n_valid)
-        read = float(getattr(self.detector, "read_noise_e", 0.0))
-        if self.slopes.normalisation == "global":
-            norm = total.mean(axis=-1, keepdims=True)
-        else:
-            norm = total
-        var = (np.maximum(total, 1e-12) + 4 * read**2) / np.maximum(norm, 1e-12) ** 2
-        return np.concatenate([var, var], axis=-1).reshape(-1)
+        reduce = self.reduction.reduce
+        variance = reduce(self.detector.count_variance(self.reference_frames))
+        return self.signals.noise_variance(reduce(self.reference_frames), variance).reshape(-1)

@@ -15,7 +15,7 @@ import math
 
 import pytest
 
-from soapy_pwfs.analysis.og_estimator import BandOpticalGainEstimator
+from soapy_pwfs.control.og_estimator import BandOpticalGainEstimator
 from soapy_pwfs.atmosphere import Atmosphere
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.integrator import Integrator

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from soapy_pwfs.analysis.og_estimator import (
+from soapy_pwfs.control.og_estimator import (
     BandOpticalGainEstimator,
     gain_model,
     kappa_from_ratios,
@@ -224,7 +224,7 @@ def test_dm_steps_estimator_is_immune_to_fed_back_aliasing():
     reads far too low (here 0.003 for 0.9). The response to the loop's own DM steps
     recovers the gains within 0.08 (noise 2 nm, aliasing 20 nm RMS, 10000 frames, time
     constant 5000; largest error over 4 seeds 0.074, statistical)."""
-    from soapy_pwfs.analysis.og_estimator import DMStepGainEstimator
+    from soapy_pwfs.control.og_estimator import DMStepGainEstimator
 
     rng = np.random.default_rng(2)
     g = gain_model(np.linspace(300.0, 3000.0, 10), WAVES)

@@ -10,8 +10,8 @@ matplotlib.use("Agg")  # figures are files; never open a window
 import matplotlib.pyplot as plt
 import numpy as np
 
+from soapy_pwfs.assembly.flux import photons_per_band
 from soapy_pwfs.cache import atomic_writer
-from soapy_pwfs.photometry import photons_for
 
 
 def _save(fig, path: Path) -> None:
@@ -165,7 +165,7 @@ def magnitude_flux_figure(config, out_dir: Path, magnitudes=None) -> list[Path]:
             config,
             photometry=replace(config.photometry, magnitude=float(m), photons_per_frame=None),
         )
-        rows.append(photons_for(cfg))
+        rows.append(photons_per_band(cfg))
     table = np.array(rows)
     waves = config.wfs.wavelengths_nm
     csv_path = out_dir / "magnitude_flux.csv"

@@ -7,8 +7,8 @@ import inspect
 import math
 import typing
 
+from soapy_pwfs.config.registry import REGISTRIES
 from soapy_pwfs.config.schema import SimulationConfig
-from soapy_pwfs.families.registry import REGISTRIES
 
 
 def _default(f: dataclasses.Field) -> str:

@@ -14,9 +14,10 @@ from typing import Any
 
 import yaml
 
+from soapy_pwfs.config.checks import check_values
+from soapy_pwfs.config.registry import REGISTRIES
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError
-from soapy_pwfs.families.registry import REGISTRIES
 
 
 def _type_hints(cls: type) -> dict[str, Any]:
@@ -179,22 +180,26 @@ def _build(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
 
 
 def config_from_dict(data: Mapping[str, Any] | None) -> SimulationConfig:
-    """Build and validate a configuration from a nested mapping.
+    """Build a configuration from a nested mapping, checking every key and value.
+
+    Types, units, bounds, choices, per-band lengths and the checks that need values only
+    (:func:`~soapy_pwfs.config.checks.check_values`). What needs the physics (sampling,
+    modulation field of view, the families' combinations) is checked when the
+    configuration is resolved (:func:`soapy_pwfs.assembly.resolve`, which
+    :func:`soapy_pwfs.load_config` and every command call).
 
     Raises
     ------
     ConfigError
         Naming the first offending key.
     """
-    from soapy_pwfs.config.validate import validate
-
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
         raise ConfigError("", "the configuration must be a mapping of sections")
     config = _build(SimulationConfig, _scheme_from_parts(apply_profile(data)))
     config = broadcast_per_band(config)
-    validate(config)
+    check_values(config)
     return config
 
 
@@ -266,7 +271,7 @@ def apply_profile(data: Mapping[str, Any]) -> Mapping[str, Any]:
 
 
 def load_config(path: str | Path, overrides: Mapping[str, Any] | None = None) -> SimulationConfig:
-    """Read a YAML configuration file.
+    """Read a YAML configuration file (checked as :func:`config_from_dict` checks).
 
     Parameters
     ----------

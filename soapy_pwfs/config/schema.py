@@ -81,8 +81,20 @@ class AtmosphereConfig:
 
 @dataclass(frozen=True)
 class WFSConfig:
-    """Pyramid wavefront sensor: bands, sampling and modulation."""
+    """Wavefront sensor: the keys every type shares (its bands); each type adds its own.
 
+    The section is one flat mapping; ``type`` picks the member of the wavefront-sensor
+    family (``soapy_pwfs.families``) whose settings dataclass, a subclass of this one,
+    reads the other keys (``type: pyramid``: sampling and modulation).
+    """
+
+    type: str = spec(
+        "pyramid",
+        "Wavefront sensor type: pyramid (the modulated pyramid of the paper).",
+        "",
+        registry="wfs",
+        since=2,
+    )
     wavelengths_nm: tuple[float, ...] = spec(
         (1700.0,), "Centre of each sensing band, strictly increasing.", "nm", gt=0
     )
@@ -95,63 +107,13 @@ class WFSConfig:
         gt=0,
         per_band=True,
     )
-    modulation_arcsec: float = spec(
-        0.08, "Radius of the circular modulation on sky, shared by all bands.", "arcsec", ge=0
-    )
-    modulation_points: tuple[int, ...] | None = spec(
-        None,
-        "Modulation points, one for all bands or one per band; null: spacing <= "
-        "modulation_spacing_lambda_over_d on the circle.",
-        "",
-        ge=1,
-        per_band=True,
-    )
-    modulation_spacing_lambda_over_d: float = spec(
-        1.0,
-        "Largest spacing of modulation points along the circle when modulation_points "
-        "is null (1: the peers' rule; see docs/convergence.md).",
-        "lambda/D",
-        gt=0,
-    )
-    detector_pupil_px: int = spec(40, "Detector pixels across each pupil image.", "px", ge=2)
-    pupil_separation_px: int = spec(4, "Gap between pupil images on the detector.", "px", ge=0)
-    oversampling: int = spec(
-        2,
-        "Phase pixels per detector pixel (phase grid = detector_pupil_px * oversampling).",
-        "",
-        ge=1,
-    )
-    normalisation: str = spec(
-        "global",
-        "Slope normalisation: global (mean 4-pupil flux) or local (per pixel).",
-        "",
-        choices=("global", "local"),
-    )
-    valid_threshold: float = spec(
-        0.5, "Minimum illuminated fraction of a detector pixel to use it.", "", gt=0, le=1
-    )
-    focal_sampling: float | None = spec(
-        None,
-        "Smallest focal-plane sampling at the pyramid tip (FFT padded beyond the "
-        "geometric minimum, which is 2.2 for the paper; see docs/convergence.md). "
-        "null: the geometric minimum.",
-        "px per lambda/D",
-        gt=0,
-    )
-    pupil_edge: str = spec(
-        "binary",
-        "Pupil edge on the phase grid: binary (pixel centres) or grey (area fraction of "
-        "each edge pixel; see docs/convergence.md).",
-        "",
-        choices=("binary", "grey"),
-    )
-    method: str = spec(
-        "separable",
-        "Propagation: separable (fastest), shifted_mask (same result, one 2-D "
-        "FFT per point) or direct (the paper's tilted pupil, reference).",
-        "",
-        choices=("separable", "shifted_mask", "direct"),
-    )
+
+
+def _default_wfs() -> WFSConfig:
+    # As for the detector: the types' settings live with their family members.
+    from soapy_pwfs.config.registry import WAVEFRONT_SENSORS
+
+    return WAVEFRONT_SENSORS.get("pyramid").Config()
 
 
 @dataclass(frozen=True)
@@ -179,7 +141,7 @@ class DetectorConfig:
 def _default_detector() -> DetectorConfig:
     # The detector types' settings live with their family members, which import this
     # module: look the default type up when a configuration is made, not at import.
-    from soapy_pwfs.families.registry import DETECTORS
+    from soapy_pwfs.config.registry import DETECTORS
 
     return DETECTORS.get("mkid").Config()
 
@@ -489,7 +451,10 @@ class SimulationConfig:
     seed: int = spec(1, "Seed of every random draw (atmosphere, photon noise).", "", ge=0)
     telescope: TelescopeConfig = section(TelescopeConfig, "Telescope aperture.")
     atmosphere: AtmosphereConfig = section(AtmosphereConfig, "Turbulence.")
-    wfs: WFSConfig = section(WFSConfig, "Pyramid WFS.")
+    wfs: WFSConfig = field(
+        default_factory=_default_wfs,
+        metadata={"doc": "Wavefront sensor.", "unit": "", "section": True, "family": "wfs"},
+    )
     detector: DetectorConfig = field(
         default_factory=_default_detector,
         metadata={"doc": "WFS detector.", "unit": "", "section": True, "family": "detector"},

@@ -1,7 +1,10 @@
-"""Interaction and control matrices, reconstruction schemes and the integrator."""
+"""Control mathematics: control matrices, the integrator, on-line optical-gain compensation.
+
+Plain arrays in, plain arrays out: the configuration side (which reconstructor, which
+band reduction) is the families' (:mod:`soapy_pwfs.families`).
+"""
 
 from soapy_pwfs.control.integrator import Integrator
 from soapy_pwfs.control.reconstructor import ControlMatrix, svd_control_matrix
-from soapy_pwfs.control.schemes import SCHEMES, Scheme, make_scheme
 
-__all__ = ["SCHEMES", "ControlMatrix", "Integrator", "Scheme", "make_scheme", "svd_control_matrix"]
+__all__ = ["ControlMatrix", "Integrator", "svd_control_matrix"]

@@ -116,6 +116,11 @@ class CCDDetector:
         signal = np.tensordot(qe, p, axes=([0], [0])) if qe.ndim == 1 else qe * p.sum(axis=0)
         return (signal + self.dark_current_e_s * self.frame_time_s)[None, :, :]
 
+    def count_variance(self, counts: np.ndarray) -> np.ndarray:
+        """Variance of each pixel's electrons about their mean ``counts`` [e-^2]:
+        photon (Poisson) noise plus the read noise squared."""
+        return np.asarray(counts, dtype=float) + self.read_noise_e**2
+
     def detect(self, photons: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One noisy frame: Poisson(expected) + Normal(0, read_noise_e) per pixel.
 

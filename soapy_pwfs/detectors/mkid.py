@@ -636,6 +636,11 @@ class MKIDDetector:
         measured = measured + self._false_counts_per_band()
         return measured * self.alive_mask
 
+    def count_variance(self, counts: np.ndarray) -> np.ndarray:
+        """Variance of each pixel's count about its mean ``counts``: Poisson, no read
+        noise (the counts themselves)."""
+        return np.asarray(counts, dtype=float)
+
     def detect(self, photons: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One Poisson frame of detected counts.
 

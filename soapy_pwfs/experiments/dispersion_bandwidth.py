@@ -82,7 +82,7 @@ def variants(
 def summarise(rows: list[dict], base: dict, centre_nm: float, n_sub: int) -> list[dict]:
     """Mean over seeds per (detector, bandwidth, magnitude), with the band's offsets."""
     from soapy_pwfs.config import config_from_dict
-    from soapy_pwfs.config.dispersion import band_pupil_offsets
+    from soapy_pwfs.families.prism import band_pupil_offsets
 
     groups: dict[tuple, list[dict]] = {}
     for row in rows:

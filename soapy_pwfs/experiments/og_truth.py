@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from soapy_pwfs.analysis.optical_gains import sensitivity_gains
-from soapy_pwfs.config.loader import load_config
+from soapy_pwfs.assembly import load_config
 from soapy_pwfs.loop import Simulation
 
 DEFAULT_MODES = (0, 5, 16, 40, 80, 120, 160, 200, 250, 305, 400, 480)

@@ -37,8 +37,9 @@ import yaml
 
 from soapy_pwfs.analysis.figures import magnitude_flux_figure
 from soapy_pwfs.analysis.optical_gains import optical_gains, sensitivity_gains
+from soapy_pwfs.assembly import plan_from_dict
 from soapy_pwfs.cache import atomic_writer
-from soapy_pwfs.config.loader import apply_override, config_from_dict
+from soapy_pwfs.config.loader import apply_override
 from soapy_pwfs.control.integrator import Integrator
 from soapy_pwfs.control.reconstructor import svd_control_matrix
 from soapy_pwfs.errors import ConfigError
@@ -371,7 +372,7 @@ def _config_for(fig: PaperFigure, extra: Mapping[str, Any] | None = None):
         apply_override(data, key, value)
     if fig.frames is not None:
         apply_override(data, "loop.frames", int(fig.frames))
-    return config_from_dict(data)
+    return plan_from_dict(data).config
 
 
 def closed_loop_states(sim, frames: int, keep: Callable[[int], bool]):
@@ -413,7 +414,7 @@ def _run_module(fig: PaperFigure, out: Path, profile: str, report: Report):
     sim = Simulation(config)
     states = list(closed_loop_states(sim, after, lambda k: k == after - 1))
     residual = states[-1][1]
-    pyr = sim.components.pyramid
+    pyr = sim.components.optics
     pupil = sim.components.pupil
     frames = pyr.intensity(residual)
     rows = []

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from soapy_pwfs.config import load_config
+from soapy_pwfs.assembly import load_config, load_plan
 from soapy_pwfs.loop import Simulation
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -191,13 +191,12 @@ def modulation_imbalance(magnitude: float, cycle_counts, report) -> list[dict]:
     the photon-noise error of a frame of the same photons (noiseless optics, expected
     counts, ``n_substeps`` = 4).
     """
-    from soapy_pwfs.build import build
+    from soapy_pwfs.assembly.build import build
     from soapy_pwfs.optics.submodulation import SubModulatedPyramid
 
-    config = load_config(BASE_CONFIG, {"photometry.magnitude": magnitude})
-    c = build(config)
-    sub = SubModulatedPyramid(c.pyramid, N_SUBSTEPS)
-    n = c.pyramid.geometry.n_phase
+    c = build(load_plan(BASE_CONFIG, {"photometry.magnitude": magnitude}))
+    sub = SubModulatedPyramid(c.optics, N_SUBSTEPS)
+    n = c.optics.geometry.n_phase
     flux = c.photons_per_band[:, None, None]
     images = np.stack(
         [c.detector.expected_counts(sub.intensity(np.zeros((n, n)), s) * flux) for s in range(4)]

@@ -35,6 +35,7 @@ import numpy as np
 import yaml
 
 from soapy_pwfs._version import __version__
+from soapy_pwfs.assembly import plan_from_dict
 from soapy_pwfs.cache import (
     atomic_write_text,
     atomic_writer,
@@ -175,7 +176,7 @@ def _point_config(base: Mapping[str, Any], point: SweepPoint, frames: int | None
         burn = data.get("loop", {}).get("burn_in_frames", 100)
         if burn >= frames:
             apply_override(data, "loop.burn_in_frames", frames // 5)
-    return config_from_dict(data)
+    return plan_from_dict(data).config
 
 
 def run_point(base: Mapping[str, Any], point: SweepPoint, frames: int | None, out_dir: str) -> dict:

@@ -1,17 +1,27 @@
-"""Component families: detector, band reduction and reconstructor, each a registry.
+"""Component families: wavefront sensor, detector, band reduction and reconstructor.
 
-See :mod:`soapy_pwfs.families.registry` for how a member is added and
-:mod:`soapy_pwfs.families.protocols` for what a member must provide.
+Each family is a registry (:mod:`soapy_pwfs.config.registry`) from the name a YAML file
+gives to a member class here; :mod:`soapy_pwfs.families.protocols` says what a member
+and its component must provide.
 """
 
-from soapy_pwfs.families.protocols import BandReduction, Detector, DetectorMember, Reconstructor
-from soapy_pwfs.families.registry import (
+from soapy_pwfs.config.registry import (
     BAND_REDUCTIONS,
     DETECTORS,
     RECONSTRUCTORS,
     REGISTRIES,
+    WAVEFRONT_SENSORS,
     Registry,
     load_builtin_members,
+)
+from soapy_pwfs.families.protocols import (
+    BandReduction,
+    Detector,
+    DetectorMember,
+    Reconstructor,
+    SensorOptics,
+    SignalModel,
+    WavefrontSensorMember,
 )
 
 __all__ = [
@@ -19,16 +29,26 @@ __all__ = [
     "DETECTORS",
     "RECONSTRUCTORS",
     "REGISTRIES",
+    "WAVEFRONT_SENSORS",
     "BandReduction",
     "Detector",
     "DetectorMember",
     "Reconstructor",
     "Registry",
+    "SensorOptics",
+    "SignalModel",
+    "WavefrontSensorMember",
     "detector_member",
     "load_builtin_members",
+    "wfs_member",
 ]
 
 
 def detector_member(config) -> DetectorMember:
     """The checked detector settings of ``config`` (the member its ``type`` names)."""
     return DETECTORS.get(config.detector.type).from_config(config)
+
+
+def wfs_member(config) -> WavefrontSensorMember:
+    """The checked wavefront-sensor settings of ``config`` (the member its ``type`` names)."""
+    return WAVEFRONT_SENSORS.get(config.wfs.type).from_config(config)

@@ -5,11 +5,11 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
+from soapy_pwfs.config.registry import DETECTORS
 from soapy_pwfs.config.schema import DetectorConfig, SimulationConfig, spec
 from soapy_pwfs.detectors.ccd import CCDDetector
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.families.checks import frame_time_s, require_finite
-from soapy_pwfs.families.registry import DETECTORS
 
 
 @dataclass(frozen=True)

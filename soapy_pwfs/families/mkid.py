@@ -8,12 +8,12 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from soapy_pwfs.config.checks import band_widths_nm
+from soapy_pwfs.config.registry import DETECTORS
 from soapy_pwfs.config.schema import DetectorConfig, SimulationConfig, spec
-from soapy_pwfs.config.validate import band_widths_nm
 from soapy_pwfs.detectors.mkid import MKIDDetector, resolving_power_at
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.families.checks import frame_time_s, require_finite
-from soapy_pwfs.families.registry import DETECTORS
 
 
 @dataclass(frozen=True)

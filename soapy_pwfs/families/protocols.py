@@ -1,7 +1,12 @@
 """The seams between the simulation and its interchangeable components.
 
-``build.py`` and the loop rely on these and nothing more, so a new member of a family
-only has to satisfy its protocol (checked with ``isinstance`` in the tests).
+The assembly (:mod:`soapy_pwfs.assembly`) and the loop rely on these and nothing more,
+so a new member of a family only has to satisfy its protocol (checked with
+``isinstance`` in the tests).
+
+Two sides per family: a *member* is the configuration side (its settings, their checks
+naming the YAML key, what calibrations depend on) and builds the *component* the loop
+runs (a detector, the optics and signals of a wavefront sensor, ...).
 """
 
 from __future__ import annotations
@@ -11,9 +16,14 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from soapy_pwfs.control.reconstructor import ControlMatrix
+
 if TYPE_CHECKING:
     from soapy_pwfs.config.schema import SimulationConfig
-    from soapy_pwfs.control.reconstructor import ControlMatrix
+    from soapy_pwfs.optics.fft import FFTBackend
+
+
+# ----------------------------------------------------------------------------- detector
 
 
 @runtime_checkable
@@ -30,6 +40,14 @@ class Detector(Protocol):
 
     def detect(self, photons: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One noisy frame of counts, ``(band', y, x)``."""
+        ...
+
+    def count_variance(self, counts: np.ndarray) -> np.ndarray:
+        """Variance of each pixel's count about ``counts`` (its mean), same shape.
+
+        The detector's noise model: Poisson for a photon counter, plus the read noise
+        squared for an integrating array. Slope noise follows from it.
+        """
         ...
 
 
@@ -69,6 +87,113 @@ class DetectorMember(Protocol):
     def resolving_power_per_band(self, wavelengths_nm: tuple[float, ...]) -> list | None:
         """Energy resolution R per band, or None for a detector without one."""
         ...
+
+
+# ----------------------------------------------------------------------------- wavefront sensor
+
+
+@runtime_checkable
+class SensorOptics(Protocol):
+    """Noiseless optics of a wavefront sensor over its bands.
+
+    Images are on the detector grid, one per band, each summing to at most 1 (the
+    fraction of the band's photons that reaches the detector).
+    """
+
+    pupil: np.ndarray
+
+    def intensity(self, opd_nm: np.ndarray) -> np.ndarray:
+        """``(n, n)`` OPD [nm] on the phase grid -> ``(band, y, x)`` images."""
+        ...
+
+    def intensities(self, opd_nm: np.ndarray) -> np.ndarray:
+        """``(N, n, n)`` OPDs [nm] -> ``(N, band, y, x)`` images."""
+        ...
+
+
+@runtime_checkable
+class SignalModel(Protocol):
+    """Detector frames -> the sensor's measurement vector (slopes, for a pyramid)."""
+
+    #: Signals per channel (a band after the band reduction).
+    n_slopes: int
+
+    def set_reference(self, frames: np.ndarray) -> None:
+        """Take ``(channel, y, x)`` noiseless frames of a flat wavefront as the zero."""
+        ...
+
+    def __call__(self, frames: np.ndarray) -> np.ndarray:
+        """``(..., channel, y, x)`` frames -> ``(..., channel, n_slopes)`` signals."""
+        ...
+
+    def noise_variance(self, frames: np.ndarray, count_variance: np.ndarray) -> np.ndarray:
+        """``(channel, n_slopes)`` signal variance for frames of mean ``frames`` whose
+        pixels have variance ``count_variance`` (both ``(channel, y, x)``)."""
+        ...
+
+
+@runtime_checkable
+class WavefrontSensorMember(Protocol):
+    """The configuration side of a wavefront-sensor type (``wfs.type``).
+
+    ``from_config`` computes once what the type derives from the configuration (its
+    sampling, per-band numbers); the plan keeps the member, and everything downstream
+    (validation, ``info``, the build, the photon stream, the Soapy plug-in) reads it.
+    """
+
+    type_name: ClassVar[str]
+    #: Its settings: a frozen dataclass subclassing ``config.schema.WFSConfig``.
+    Config: ClassVar[type]
+
+    @classmethod
+    def from_config(cls, config: SimulationConfig) -> WavefrontSensorMember:
+        """Checked settings and derived sampling (ConfigError naming the exact key)."""
+        ...
+
+    @property
+    def n_phase(self) -> int:
+        """Phase pixels across the pupil (the grid of the atmosphere, DM and science)."""
+        ...
+
+    @property
+    def frame_shape(self) -> tuple[int, int]:
+        """Detector frame ``(ny, nx)``."""
+        ...
+
+    def default_pupil(self, central_obstruction: float) -> np.ndarray:
+        """The ``(n_phase, n_phase)`` pupil amplitude this sensor samples."""
+        ...
+
+    def build_optics(
+        self, pupil: np.ndarray, backend: FFTBackend, kernels: str, chunk_bytes: int
+    ) -> SensorOptics:
+        """Noiseless optics of every band."""
+        ...
+
+    def build_signals(self, optics: SensorOptics, alive_mask: np.ndarray) -> SignalModel:
+        """The signal model for these optics and the detector's working pixels."""
+        ...
+
+    def cache_key(self) -> dict[str, Any]:
+        """What calibrations depend on (hashed into the interaction-matrix key)."""
+        ...
+
+    def describe(self) -> dict[str, Any]:
+        """Sampling numbers for ``soapy_pwfs info`` (``sampling``) and per band
+        (``bands``: one dict per band)."""
+        ...
+
+    def modulation_points(self) -> tuple[int, ...] | None:
+        """Points of each band's modulation cycle, or None for a sensor without one
+        (then the photon stream, which cuts the cycle into sub-steps, is refused)."""
+        ...
+
+    def sampling_fix(self, needed_pixel_m: float) -> str:
+        """How to reach a phase pixel of ``needed_pixel_m`` metres (for the warning)."""
+        ...
+
+
+# ----------------------------------------------------------------------------- control
 
 
 @runtime_checkable

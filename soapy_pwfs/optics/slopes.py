@@ -167,6 +167,33 @@ class SlopeComputer:
         raw, signal = self._raw_and_signal(frames)
         return np.where(signal, raw - self.reference, 0.0)
 
+    def noise_variance(self, frames: np.ndarray, count_variance: np.ndarray) -> np.ndarray:
+        """Variance of each slope for frames of mean ``frames`` (photon noise).
+
+        For the global normalisation ``S = D / <N>``, ``var(S) = var(N_pixel) / <N>^2``
+        where ``N_pixel`` is the four-pupil count at that pixel (``D`` is a signed sum
+        of the same four counts, so its variance is theirs summed).
+
+        Parameters
+        ----------
+        frames : numpy.ndarray
+            ``(channel, y, x)`` mean counts.
+        count_variance : numpy.ndarray
+            ``(channel, y, x)`` variance of each pixel's count (the detector's model).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(channel, 2 * n_valid)``: Sx then Sy variances.
+        """
+        total = quadrant_images(np.asarray(frames, dtype=float), self.geometry)
+        total = total[..., self.valid].sum(axis=-2)  # (channel, n_valid)
+        variance = quadrant_images(np.asarray(count_variance, dtype=float), self.geometry)
+        variance = variance[..., self.valid].sum(axis=-2)
+        norm = total.mean(axis=-1, keepdims=True) if self.normalisation == "global" else total
+        var = np.maximum(variance, 1e-12) / np.maximum(norm, 1e-12) ** 2
+        return np.concatenate([var, var], axis=-1)
+
     def to_maps(self, slopes: np.ndarray) -> np.ndarray:
         """Slope vector -> (2, n_det, n_det) maps of Sx and Sy (NaN outside valid)."""
         n = self.geometry.detector_pupil_px

@@ -22,10 +22,8 @@ from typing import ClassVar, Protocol
 
 import numpy as np
 
-from soapy_pwfs.config.derived import wfs_band_modulations
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError
-from soapy_pwfs.photometry import photons_for
 
 
 @dataclass
@@ -363,13 +361,14 @@ def uses_stream(config: SimulationConfig) -> bool:
     return fb.type != "fixed_exposure" or fb.stream
 
 
-def modulation_points_per_band(config: SimulationConfig) -> list[int]:
-    """Points on the modulation circle of each band, as the optics will build them."""
-    return [b.n_modulation_points for b in wfs_band_modulations(config)]
+def validate_frame_builder(
+    config: SimulationConfig, modulation_points: tuple[int, ...] | None
+) -> None:
+    """Raise :class:`ConfigError` for an inconsistent ``frame_builder`` section.
 
-
-def validate_frame_builder(config: SimulationConfig) -> None:
-    """Raise :class:`ConfigError` for an inconsistent ``frame_builder`` section."""
+    ``modulation_points``: points of each band's modulation cycle, as the sensor builds
+    them (None: a sensor without a modulation cycle, which the stream cannot cut).
+    """
     fb = config.frame_builder
     FRAME_BUILDERS[fb.type].validate(config)
     if not uses_stream(config):
@@ -380,7 +379,13 @@ def validate_frame_builder(config: SimulationConfig) -> None:
             f"the photon stream (frame_builder.type: {fb.type}) needs an MKID: set "
             "detector.type: mkid or frame_builder.type: fixed_exposure with stream: false",
         )
-    points = modulation_points_per_band(config)
+    if modulation_points is None:
+        raise ConfigError(
+            "frame_builder.type",
+            f"the photon stream cuts a modulation cycle into sub-steps; wfs.type: "
+            f"{config.wfs.type} has none: use frame_builder.type: fixed_exposure",
+        )
+    points = list(modulation_points)
     bad = [p for p in points if p % fb.n_substeps]
     if bad:
         divisors = [d for d in range(1, min(points) + 1) if all(p % d == 0 for p in points)]
@@ -398,14 +403,15 @@ def validate_frame_builder(config: SimulationConfig) -> None:
         raise ConfigError("frame_builder.sample_period_us", "must be finite")
 
 
-def frame_builder_warnings(config: SimulationConfig) -> list[str]:
-    """Advice that does not stop a run: fixed-count frames shorter than a cycle."""
+def frame_builder_warnings(config: SimulationConfig, photons_per_cycle: float) -> list[str]:
+    """Advice that does not stop a run: fixed-count frames shorter than a cycle.
+
+    ``photons_per_cycle``: mean detected photons per modulation cycle, all bands.
+    """
     fb = config.frame_builder
     if fb.type != "fixed_count" or fb.fixed_count.whole_cycles:
         return []
-
-    qe = np.resize(np.asarray(config.detector.quantum_efficiency), len(config.wfs.wavelengths_nm))
-    per_cycle = float(np.sum(photons_for(config) * qe))
+    per_cycle = float(photons_per_cycle)
     n = fb.fixed_count.photons_per_frame
     if n >= 0.9 * per_cycle:
         return []

@@ -2,7 +2,7 @@
 on-line optical-gain compensation (issue 13).
 
 The interaction matrix itself is measured by
-:meth:`soapy_pwfs.sensor.PyramidSensor.interaction_matrix` and inverted by
+:meth:`soapy_pwfs.sensor.PolychromaticSensor.interaction_matrix` and inverted by
 :mod:`soapy_pwfs.control.reconstructor`; this module assembles what a run needs on
 top of them before the first frame (the per-band pseudo-inverses once per simulation,
 shared by its per-band telemetry and its optical-gain compensation).
@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from soapy_pwfs.analysis.og_estimator import (
+from soapy_pwfs.assembly.build import Components
+from soapy_pwfs.control.og_compensation import GainCompensation
+from soapy_pwfs.control.og_estimator import (
     BandOpticalGainEstimator,
     DMStepGainEstimator,
     band_noise_variance_nm2,
 )
-from soapy_pwfs.build import Components
-from soapy_pwfs.control.og_compensation import GainCompensation
 from soapy_pwfs.control.reconstructor import svd_control_matrix
 
 
@@ -52,7 +52,7 @@ def gain_compensation(
     sensor = components.sensor
     rows = sensor.channel_slices
     variance = sensor.slope_noise_variance()
-    weights = 1.0 / np.sqrt(variance) if sensor.scheme.noise_weighted else None
+    weights = 1.0 / np.sqrt(variance) if components.plan.scheme.noise_weighted else None
     compensation = GainCompensation(
         rows,
         components.interaction,

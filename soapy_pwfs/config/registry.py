@@ -1,10 +1,16 @@
 """Registries of component families: a config ``type`` name -> the class that owns it.
 
-A family (detector, band reduction, reconstructor) maps the name a YAML file gives
-(``detector.type``, ``control.band_reduction``, ``control.reconstructor``) to a member
-class. A member owns its settings (a frozen dataclass), checks them with errors naming
-the exact YAML key, and builds its component through ``from_config``; ``build.py``
-only assembles what the members return.
+A family (wavefront sensor, detector, band reduction, reconstructor) maps the name a
+YAML file gives (``wfs.type``, ``detector.type``, ``control.band_reduction``,
+``control.reconstructor``) to a member class. A member owns its settings (a frozen
+dataclass), checks them with errors naming the exact YAML key, and builds its component;
+the assembly (:mod:`soapy_pwfs.assembly`) only resolves and assembles what the members
+return.
+
+The registries live in the configuration layer because the loader must know each
+member's settings dataclass to read a family section; the members themselves live
+above it (:mod:`soapy_pwfs.families`) and are imported by name, on first use, so that
+nothing here imports upwards.
 
 Adding a member is one module with a ``@REGISTRY.register("name")`` class, plus its
 module name in :data:`BUILTIN_MEMBERS` (a package member) or an import of the module
@@ -26,10 +32,11 @@ T = TypeVar("T", bound=type)
 #: Modules whose import registers the package's own members (imported on first use,
 #: so that ``config.schema`` and the members can import each other's names lazily).
 BUILTIN_MEMBERS = (
+    "soapy_pwfs.families.pyramid",
     "soapy_pwfs.families.mkid",
     "soapy_pwfs.families.ccd",
-    "soapy_pwfs.control.band_reduction",
-    "soapy_pwfs.control.reconstructors",
+    "soapy_pwfs.families.band_reductions",
+    "soapy_pwfs.families.reconstructors",
 )
 
 _loaded = False
@@ -118,12 +125,14 @@ class Registry:
         raise ConfigError(key or self.key, f"must be one of {choices} (got {name!r}){hint}")
 
 
+WAVEFRONT_SENSORS = Registry("wavefront sensor", "wfs.type")
 DETECTORS = Registry("detector", "detector.type")
 BAND_REDUCTIONS = Registry("band reduction", "control.band_reduction")
 RECONSTRUCTORS = Registry("reconstructor", "control.reconstructor")
 
 #: YAML family name (schema metadata ``family=`` / ``registry=``) -> registry.
 REGISTRIES = {
+    "wfs": WAVEFRONT_SENSORS,
     "detector": DETECTORS,
     "band_reduction": BAND_REDUCTIONS,
     "reconstructor": RECONSTRUCTORS,

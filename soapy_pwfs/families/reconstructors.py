@@ -14,10 +14,10 @@ from typing import ClassVar
 
 import numpy as np
 
+from soapy_pwfs.config.registry import RECONSTRUCTORS
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.reconstructor import ControlMatrix, mmse_control_matrix, svd_control_matrix
 from soapy_pwfs.errors import ConfigError
-from soapy_pwfs.families.registry import RECONSTRUCTORS
 
 
 @RECONSTRUCTORS.register("svd")

@@ -21,15 +21,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from soapy_pwfs.control.band_reduction import SeparateBands, SingleBand, SummedBands
-from soapy_pwfs.control.reconstructors import (
+from soapy_pwfs.config.registry import BAND_REDUCTIONS, RECONSTRUCTORS
+from soapy_pwfs.errors import ConfigError, ParameterError
+from soapy_pwfs.families.band_reductions import SeparateBands, SingleBand, SummedBands
+from soapy_pwfs.families.protocols import BandReduction, Reconstructor
+from soapy_pwfs.families.reconstructors import (
     MMSEReconstructor,
     SVDReconstructor,
     WeightedReconstructor,
 )
-from soapy_pwfs.errors import ConfigError, ParameterError
-from soapy_pwfs.families.protocols import BandReduction, Reconstructor
-from soapy_pwfs.families.registry import BAND_REDUCTIONS, RECONSTRUCTORS
 
 #: Paper scheme name -> (band reduction, reconstructor).
 PAPER_SCHEMES: dict[str, tuple[str, str]] = {

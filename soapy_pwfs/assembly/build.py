@@ -1,4 +1,4 @@
-"""Turn a validated configuration into components (the one builder of DESIGN section 1).
+"""Turn a plan into components (the one builder of DESIGN section 1).
 
 Expensive set-up products (KL basis, interaction matrices) are cached on disk under
 :func:`~soapy_pwfs.cache.default_cache_dir` (``$SOAPY_PWFS_CACHE`` or
@@ -18,23 +18,18 @@ from typing import Any
 import numpy as np
 
 from soapy_pwfs._version import __version__
+from soapy_pwfs.assembly.plan import Plan
 from soapy_pwfs.atmosphere import Atmosphere, Layer
 from soapy_pwfs.cache import DiskCache, WisdomFile, hash_inputs
-from soapy_pwfs.config.derived import wfs_geometry
-from soapy_pwfs.config.dispersion import band_groups, band_pupil_offsets
+from soapy_pwfs.config.keys import config_key
 from soapy_pwfs.config.schema import SimulationConfig
-from soapy_pwfs.config.validate import config_key
 from soapy_pwfs.control.reconstructor import ControlMatrix
-from soapy_pwfs.control.schemes import control_scheme
 from soapy_pwfs.dm import ModalDM, make_kl_modes
 from soapy_pwfs.errors import ConfigError, ParameterError
-from soapy_pwfs.families import Detector, detector_member
+from soapy_pwfs.families.protocols import Detector, SensorOptics
 from soapy_pwfs.optics.fft import FFTBackend
-from soapy_pwfs.optics.geometry import circular_pupil
-from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
-from soapy_pwfs.photometry import photons_for
 from soapy_pwfs.science import ScienceCamera
-from soapy_pwfs.sensor import ProgressCallback, PyramidSensor
+from soapy_pwfs.sensor import PolychromaticSensor, ProgressCallback
 
 log = logging.getLogger(__name__)
 
@@ -47,82 +42,98 @@ def _hash(payload: Any) -> str:
 class Components:
     """Everything a simulation is made of."""
 
-    config: SimulationConfig
+    plan: Plan
     pupil: np.ndarray
-    pyramid: PolychromaticPyramid
+    optics: SensorOptics
     detector: Detector
-    sensor: PyramidSensor
+    sensor: PolychromaticSensor
     dm: ModalDM
     atmosphere: Atmosphere
     science: ScienceCamera
     interaction: np.ndarray
     control: ControlMatrix
-    photons_per_band: np.ndarray
     timings_s: dict[str, float]
 
+    @property
+    def config(self) -> SimulationConfig:
+        """The configuration of the plan."""
+        return self.plan.config
 
-def build_detector(config: SimulationConfig, shape: tuple[int, int]) -> Detector:
-    """The detector that ``detector.type`` names, for a ``(ny, nx)`` frame."""
-    member = detector_member(config)
+    @property
+    def photons_per_band(self) -> np.ndarray:
+        """Mean photons per frame entering the WFS in each band."""
+        return self.plan.photons_per_band
+
+
+def build_detector(plan: Plan, shape: tuple[int, int] | None = None) -> Detector:
+    """The detector that ``detector.type`` names, for a ``(ny, nx)`` frame (default: the
+    sensor's frame)."""
     try:
-        return member.build(shape)
+        return plan.detector.build(plan.wfs.frame_shape if shape is None else shape)
+    except ParameterError as exc:
+        raise ConfigError(config_key(exc.parameter, "detector"), exc.reason) from None
     except ValueError as exc:
         # from_config checks what the detector refuses; this only catches a member
         # that checks less, still naming the key its message starts with
         name = str(exc).split(" ", 1)[0]
-        key = name if name in {f.name for f in fields(config.detector)} else "type"
+        key = name if name in {f.name for f in fields(plan.config.detector)} else "type"
         raise ConfigError(f"detector.{key}", str(exc)) from None
 
 
-def build_optics(config: SimulationConfig) -> tuple[np.ndarray, PolychromaticPyramid]:
-    """Pupil and polychromatic pyramid."""
-    wfs, num = config.wfs, config.numerics
-    try:
-        geometry = wfs_geometry(config)
-        pupil = circular_pupil(
-            geometry.n_phase, config.telescope.central_obstruction, edge=wfs.pupil_edge
-        )
-        backend = FFTBackend(
-            num.precision, num.threads, num.fft_planner, wisdom=WisdomFile.default(num.precision)
-        )
-        pyramid = PolychromaticPyramid(
-            wfs.wavelengths_nm,
-            config.telescope.diameter_m,
-            wfs.modulation_arcsec,
-            geometry,
-            pupil=pupil,
-            n_modulation_points=wfs.modulation_points,
-            backend=backend,
-            method=wfs.method,
-            kernels=num.kernels,
-            chunk_bytes=int(num.chunk_mib * 2**20),
-            pupil_offset_px=band_pupil_offsets(config),
-            modulation_spacing_lambda_over_d=wfs.modulation_spacing_lambda_over_d,
-        )
-    except ParameterError as exc:
-        raise ConfigError(config_key(exc.parameter), exc.reason) from None
-    return pupil, pyramid
+def fft_backend(config: SimulationConfig, threads: int | None = None) -> FFTBackend:
+    """The FFT backend of ``numerics`` (``threads``: default ``numerics.threads``)."""
+    num = config.numerics
+    return FFTBackend(
+        num.precision,
+        num.threads if threads is None else threads,
+        num.fft_planner,
+        wisdom=WisdomFile.default(num.precision),
+    )
 
 
-def _wfs_key(config: SimulationConfig) -> dict:
-    """WFS items of a cache key; numerics options at their default are left out so
-    existing cache entries stay valid."""
-    wfs = asdict(config.wfs)
-    if wfs.get("focal_sampling") is None:
-        wfs.pop("focal_sampling", None)
-    if wfs.get("pupil_edge") == "binary":
-        wfs.pop("pupil_edge", None)
-    return wfs
+def build_optics(
+    plan: Plan, pupil: np.ndarray | None = None, backend: FFTBackend | None = None
+) -> tuple[np.ndarray, SensorOptics]:
+    """Pupil and the sensor's optics (``pupil``/``backend``: defaults of the plan)."""
+    config = plan.config
+    if pupil is None:
+        pupil = plan.wfs.default_pupil(config.telescope.central_obstruction)
+    optics = plan.wfs.build_optics(
+        pupil,
+        fft_backend(config) if backend is None else backend,
+        config.numerics.kernels,
+        int(config.numerics.chunk_mib * 2**20),
+    )
+    return pupil, optics
 
 
-def calibration_key(config: SimulationConfig, photons: np.ndarray) -> str:
+def build_sensor(
+    plan: Plan,
+    optics: SensorOptics,
+    detector: Detector,
+    photon_noise: bool | None = None,
+) -> PolychromaticSensor:
+    """The sensor: optics, signals, detector, flux and the configured band reduction."""
+    config = plan.config
+    return PolychromaticSensor(
+        optics,
+        plan.wfs.build_signals(optics, detector.alive_mask),
+        detector,
+        plan.photons_per_band,
+        plan.scheme.reduction,
+        config.detector.photon_noise if photon_noise is None else photon_noise,
+        band_groups=plan.band_groups,
+    )
+
+
+def calibration_key(plan: Plan) -> str:
     """Hash of what an interaction matrix depends on."""
-    return _hash(calibration_inputs(config, photons))
+    return _hash(calibration_inputs(plan))
 
 
-def calibration_inputs(config: SimulationConfig, photons: np.ndarray) -> dict:
+def calibration_inputs(plan: Plan) -> dict:
     """What an interaction matrix depends on (hashed into its cache key)."""
-    detector = detector_member(config)
+    config, detector, photons = plan.config, plan.detector, plan.photons_per_band
     # With a linear detector the slopes do not depend on the absolute flux, only on
     # the flux ratio between bands (which the summed reduction weighs).
     total = photons.sum()
@@ -136,12 +147,12 @@ def calibration_inputs(config: SimulationConfig, photons: np.ndarray) -> dict:
             | {
                 "version": __version__,
                 "telescope": asdict(config.telescope),
-                "wfs": _wfs_key(config),
+                "wfs": plan.wfs.cache_key(),
                 "detector": detector.cache_key(),
                 "flux": np.round(flux, 10).tolist(),
                 "dm": asdict(config.dm),
                 # the reconstructor is left out: every one inverts the same matrix
-                "reduction": control_scheme(config).reduction.cache_key(),
+                "reduction": plan.scheme.reduction.cache_key(),
                 "pushpull_nm": config.control.pushpull_nm,
                 "precision": config.numerics.precision,
             },
@@ -151,8 +162,8 @@ def calibration_inputs(config: SimulationConfig, photons: np.ndarray) -> dict:
 
 
 def build_control_matrix(
-    config: SimulationConfig,
-    sensor: PyramidSensor,
+    plan: Plan,
+    sensor: PolychromaticSensor,
     dm: ModalDM,
     interaction: np.ndarray,
 ) -> ControlMatrix:
@@ -160,8 +171,9 @@ def build_control_matrix(
 
     The reconstructor asks for the slope noise and the KL prior only if it uses them.
     """
+    config = plan.config
     try:
-        return sensor.scheme.reconstructor.control_matrix(
+        return plan.scheme.reconstructor.control_matrix(
             interaction,
             sensor.slope_noise_variance,
             lambda: kl_prior_variance_nm2(config, dm),
@@ -186,25 +198,6 @@ def kl_prior_variance_nm2(config: SimulationConfig, dm: ModalDM) -> np.ndarray:
     return np.var(np.array(samples), axis=0) + 1e-6
 
 
-def build_sensor(
-    config: SimulationConfig,
-    pyramid: PolychromaticPyramid,
-    detector: Detector,
-    photons: np.ndarray,
-) -> PyramidSensor:
-    """The sensor: optics, detector, and the configured band reduction."""
-    return PyramidSensor(
-        pyramid,
-        detector,
-        photons,
-        control_scheme(config),
-        config.wfs.normalisation,
-        config.wfs.valid_threshold,
-        config.detector.photon_noise,
-        band_groups=band_groups(config),
-    )
-
-
 def build_dm(config: SimulationConfig, pupil: np.ndarray, cache: DiskCache) -> ModalDM:
     """Modal DM on the KL basis (cached on disk)."""
     n_phase = pupil.shape[0]
@@ -226,15 +219,15 @@ def build_dm(config: SimulationConfig, pupil: np.ndarray, cache: DiskCache) -> M
 
 
 def calibrate(
-    config: SimulationConfig,
-    sensor: PyramidSensor,
+    plan: Plan,
+    sensor: PolychromaticSensor,
     dm: ModalDM,
-    photons: np.ndarray,
     cache: DiskCache,
     progress: ProgressCallback | None = None,
 ) -> np.ndarray:
     """Push-pull interaction matrix (cached on disk, keyed by :func:`calibration_inputs`)."""
-    im_inputs = calibration_inputs(config, photons)
+    config = plan.config
+    im_inputs = calibration_inputs(plan)
     im_key = _hash(im_inputs)
     cached = cache.load(
         "interaction", im_key, shapes={"interaction": (sensor.n_slopes, dm.n_modes)}
@@ -277,37 +270,33 @@ def build_science(config: SimulationConfig, pupil: np.ndarray) -> ScienceCamera:
         config.science.padding,
         config.loop.burn_in_frames,
         # single-threaded like the WFS workers, so no FFTW thread spins between them
-        backend=FFTBackend(
-            config.numerics.precision,
-            threads=1,
-            planner=config.numerics.fft_planner,
-            wisdom=WisdomFile.default(config.numerics.precision),
-        ),
+        backend=fft_backend(config, threads=1),
     )
 
 
 def build(
-    config: SimulationConfig,
+    plan: Plan,
     progress: ProgressCallback | None = None,
     cache_dir: Path | None = None,
 ) -> Components:
-    """Build every component, calibrating (or loading) the interaction matrix.
+    """Build every component of a plan, calibrating (or loading) the interaction matrix.
 
     Parameters
     ----------
-    config : SimulationConfig
+    plan : Plan
+        From :func:`soapy_pwfs.assembly.resolve`.
     progress : callable, optional
         ``progress(done, total)`` during calibration.
     cache_dir : pathlib.Path, optional
         Cache location; default :func:`default_cache_dir`.
     """
+    config = plan.config
     timings: dict[str, float] = {}
     cache = DiskCache(cache_dir, config.numerics.cache)
     t0 = time.perf_counter()
-    pupil, pyramid = build_optics(config)
-    photons = photons_for(config)
-    detector = build_detector(config, (pyramid.geometry.detector_size_px,) * 2)
-    sensor = build_sensor(config, pyramid, detector, photons)
+    pupil, optics = build_optics(plan)
+    detector = build_detector(plan)
+    sensor = build_sensor(plan, optics, detector)
     timings["optics_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -315,25 +304,23 @@ def build(
     timings["kl_basis_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    interaction = calibrate(config, sensor, dm, photons, cache, progress)
+    interaction = calibrate(plan, sensor, dm, cache, progress)
     timings["interaction_matrix_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    control = build_control_matrix(config, sensor, dm, interaction)
+    control = build_control_matrix(plan, sensor, dm, interaction)
     timings["control_matrix_s"] = time.perf_counter() - t0
 
-    n_phase = pyramid.geometry.n_phase
     return Components(
-        config,
+        plan,
         pupil,
-        pyramid,
+        optics,
         detector,
         sensor,
         dm,
-        build_atmosphere(config, n_phase),
+        build_atmosphere(config, plan.wfs.n_phase),
         build_science(config, pupil),
         interaction,
         control,
-        photons,
         timings,
     )

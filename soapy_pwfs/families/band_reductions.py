@@ -17,9 +17,9 @@ from typing import ClassVar
 
 import numpy as np
 
+from soapy_pwfs.config.registry import BAND_REDUCTIONS
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError
-from soapy_pwfs.families.registry import BAND_REDUCTIONS
 
 
 @BAND_REDUCTIONS.register("single")

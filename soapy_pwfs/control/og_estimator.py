@@ -38,7 +38,6 @@ confusion the bands' noises are correlated, which biases the cross moment.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
@@ -223,37 +222,3 @@ def band_noise_variance_nm2(
             for cm, var in zip(band_matrices, slope_variance, strict=True)
         ]
     )
-
-
-def plot_estimated_gains(
-    path: Path,
-    gains: np.ndarray,
-    wavelengths_nm: Sequence[float],
-    truth: np.ndarray | None = None,
-    truth_modes: np.ndarray | None = None,
-    title: str = "On-line optical gains",
-) -> Path:
-    """Figure of estimated gains per mode (and the truth where given)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    modes = np.arange(gains.shape[-1])
-    for b, w in enumerate(wavelengths_nm):
-        (line,) = ax.plot(modes, gains[b], lw=1.0, label=f"{w:g} nm estimated")
-        if truth is not None and truth_modes is not None:
-            ax.plot(truth_modes, truth[b], "o", ms=4, color=line.get_color(), mfc="none")
-    if truth is not None:
-        ax.plot([], [], "ko", mfc="none", ms=4, label="push-pull around the residual")
-    ax.axhline(1.0, color="grey", ls=":", lw=0.8)
-    ax.set_xlabel("KL mode")
-    ax.set_ylabel("optical gain")
-    ax.set_ylim(0, 1.1)
-    ax.set_title(title)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)

@@ -1,0 +1,47 @@
+"""Photons per band of a configuration: the guide star through the photometric model."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from soapy_pwfs.config.checks import band_widths_nm
+from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.errors import ConfigError, ParameterError
+from soapy_pwfs.photometry import photons_per_frame
+
+
+def photons_per_band(config: SimulationConfig) -> np.ndarray:
+    """Mean photons per frame per band entering the WFS of a configuration.
+
+    ``photometry.photons_per_frame`` when given (one per band since the loader), else
+    :func:`~soapy_pwfs.photometry.photons_per_frame` of the guide star.
+
+    Raises
+    ------
+    ConfigError
+        Naming the ``photometry`` key a photometric model refuses.
+    """
+    phot = config.photometry
+    if phot.photons_per_frame is not None:
+        return np.array(phot.photons_per_frame, dtype=float)
+    try:
+        return photons_per_frame(
+            phot.magnitude,
+            config.wfs.wavelengths_nm,
+            band_widths_nm(config),
+            model=phot.model,
+            diameter_m=config.telescope.diameter_m,
+            central_obstruction=config.telescope.central_obstruction,
+            frame_time_s=1.0 / config.loop.frame_rate_hz,
+            throughput=phot.throughput,
+            temperature_k=phot.temperature_k,
+            reference_band=phot.reference_band,
+        )
+    except ParameterError as exc:
+        raise ConfigError(f"photometry.{exc.parameter}", exc.reason) from None
+
+
+def detected_photons_per_band(config: SimulationConfig, photons: np.ndarray) -> np.ndarray:
+    """Mean detected photons per frame in each band (flux times quantum efficiency)."""
+    qe = np.asarray(config.detector.quantum_efficiency, dtype=float)
+    return photons * (qe if len(qe) == len(photons) else qe[0])

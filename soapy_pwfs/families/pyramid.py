@@ -1,0 +1,274 @@
+"""The ``pyramid`` wavefront-sensor type: the modulated pyramid of the paper.
+
+Its settings are the ``wfs`` keys beyond the bands (sampling, modulation, slopes); from
+them :meth:`PyramidMember.from_config` derives once the sampling (a
+:class:`~soapy_pwfs.optics.geometry.PyramidGeometry`), each band's modulation (radius in
+lambda/D, points, field limit) and the prism's chromatic pupil offsets. The plan keeps
+the member; the build asks it for the optics (one
+:class:`~soapy_pwfs.optics.polychromatic.PolychromaticPyramid` for all bands, one shared
+propagator) and the slopes (:class:`~soapy_pwfs.optics.slopes.SlopeComputer`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from soapy_pwfs.config.keys import config_key
+from soapy_pwfs.config.registry import WAVEFRONT_SENSORS
+from soapy_pwfs.config.schema import SimulationConfig, WFSConfig, spec
+from soapy_pwfs.errors import ConfigError, ParameterError
+from soapy_pwfs.families.prism import band_pupil_offsets
+from soapy_pwfs.optics.bands import BandModulation, band_modulations
+from soapy_pwfs.optics.fft import FFTBackend
+from soapy_pwfs.optics.geometry import (
+    ARCSEC_RAD,
+    PyramidGeometry,
+    circular_pupil,
+    lambda_over_d_rad,
+    make_geometry,
+)
+from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
+from soapy_pwfs.optics.slopes import SlopeComputer, valid_pixel_map
+from soapy_pwfs.optics.submodulation import SubModulatedPyramid
+
+
+@dataclass(frozen=True)
+class PyramidWFSConfig(WFSConfig):
+    """``wfs`` keys of ``type: pyramid``."""
+
+    type: str = spec(
+        "pyramid",
+        "Wavefront sensor type: pyramid (the modulated pyramid of the paper).",
+        "",
+        registry="wfs",
+        since=2,
+    )
+    modulation_arcsec: float = spec(
+        0.08, "Radius of the circular modulation on sky, shared by all bands.", "arcsec", ge=0
+    )
+    modulation_points: tuple[int, ...] | None = spec(
+        None,
+        "Modulation points, one for all bands or one per band; null: spacing <= "
+        "modulation_spacing_lambda_over_d on the circle.",
+        "",
+        ge=1,
+        per_band=True,
+    )
+    modulation_spacing_lambda_over_d: float = spec(
+        1.0,
+        "Largest spacing of modulation points along the circle when modulation_points "
+        "is null (1: the peers' rule; see docs/convergence.md).",
+        "lambda/D",
+        gt=0,
+    )
+    detector_pupil_px: int = spec(40, "Detector pixels across each pupil image.", "px", ge=2)
+    pupil_separation_px: int = spec(4, "Gap between pupil images on the detector.", "px", ge=0)
+    oversampling: int = spec(
+        2,
+        "Phase pixels per detector pixel (phase grid = detector_pupil_px * oversampling).",
+        "",
+        ge=1,
+    )
+    normalisation: str = spec(
+        "global",
+        "Slope normalisation: global (mean 4-pupil flux) or local (per pixel).",
+        "",
+        choices=("global", "local"),
+    )
+    valid_threshold: float = spec(
+        0.5, "Minimum illuminated fraction of a detector pixel to use it.", "", gt=0, le=1
+    )
+    focal_sampling: float | None = spec(
+        None,
+        "Smallest focal-plane sampling at the pyramid tip (FFT padded beyond the "
+        "geometric minimum, which is 2.2 for the paper; see docs/convergence.md). "
+        "null: the geometric minimum.",
+        "px per lambda/D",
+        gt=0,
+    )
+    pupil_edge: str = spec(
+        "binary",
+        "Pupil edge on the phase grid: binary (pixel centres) or grey (area fraction of "
+        "each edge pixel; see docs/convergence.md).",
+        "",
+        choices=("binary", "grey"),
+    )
+    method: str = spec(
+        "separable",
+        "Propagation: separable (fastest), shifted_mask (same result, one 2-D "
+        "FFT per point) or direct (the paper's tilted pupil, reference).",
+        "",
+        choices=("separable", "shifted_mask", "direct"),
+    )
+
+@WAVEFRONT_SENSORS.register("pyramid")
+class PyramidMember:
+    """Pyramid settings of a configuration, their derived sampling, and what they build.
+
+    Parameters
+    ----------
+    settings : PyramidWFSConfig
+    geometry : PyramidGeometry
+        Detector, phase and FFT grids.
+    modulations : tuple of BandModulation
+        Per band: modulation radius (lambda/D), points, field limit.
+    diameter_m : float
+        Telescope diameter, m.
+    pupil_offsets_px : numpy.ndarray or None
+        Chromatic pupil offset of each band (detector px, x and y), or None (achromatic).
+    """
+
+    Config: ClassVar[type] = PyramidWFSConfig
+    type_name: ClassVar[str]
+
+    def __init__(
+        self,
+        settings: PyramidWFSConfig,
+        geometry: PyramidGeometry,
+        modulations: tuple[BandModulation, ...],
+        diameter_m: float,
+        pupil_offsets_px: np.ndarray | None = None,
+    ) -> None:
+        self.settings = settings
+        self.geometry = geometry
+        self.modulations = tuple(modulations)
+        self.diameter_m = float(diameter_m)
+        self.pupil_offsets_px = pupil_offsets_px
+
+    @classmethod
+    def from_config(cls, config: SimulationConfig) -> PyramidMember:
+        """Settings checked beyond the schema: sampling, modulation field, prism.
+
+        Raises
+        ------
+        ConfigError
+            On the key of the inconsistent sampling, a modulation circle beyond a band's
+            focal field of view, or a prism the glass table cannot make.
+        """
+        wfs = config.wfs
+        if not isinstance(wfs, PyramidWFSConfig):
+            raise ConfigError("wfs.type", f"is {wfs.type!r}, not 'pyramid'")
+        try:
+            geometry = make_geometry(
+                wfs.detector_pupil_px,
+                wfs.oversampling,
+                wfs.pupil_separation_px,
+                focal_sampling=wfs.focal_sampling,
+            )
+            # the modulation circle of every band must fit its focal field
+            modulations = band_modulations(
+                wfs.wavelengths_nm,
+                config.telescope.diameter_m,
+                wfs.modulation_arcsec,
+                geometry,
+                wfs.modulation_points,
+                wfs.modulation_spacing_lambda_over_d,
+                require_fit=True,
+            )
+        except ParameterError as exc:
+            raise ConfigError(config_key(exc.parameter, "wfs"), exc.reason) from None
+        return cls(
+            wfs, geometry, modulations, config.telescope.diameter_m, band_pupil_offsets(config)
+        )
+
+    @property
+    def n_phase(self) -> int:
+        """Phase pixels across the pupil."""
+        return self.geometry.n_phase
+
+    @property
+    def frame_shape(self) -> tuple[int, int]:
+        """Detector frame (ny, nx): four pupil images and their gaps."""
+        return (self.geometry.detector_size_px,) * 2
+
+    def default_pupil(self, central_obstruction: float) -> np.ndarray:
+        """Annular pupil on the phase grid with the configured edge model."""
+        return circular_pupil(self.n_phase, central_obstruction, edge=self.settings.pupil_edge)
+
+    def build_optics(
+        self,
+        pupil: np.ndarray,
+        backend: FFTBackend,
+        kernels: str = "numba",
+        chunk_bytes: int | None = None,
+    ) -> PolychromaticPyramid:
+        """One polychromatic pyramid (all bands through one propagator)."""
+        s = self.settings
+        extra = {} if chunk_bytes is None else {"chunk_bytes": chunk_bytes}
+        try:
+            return PolychromaticPyramid(
+                s.wavelengths_nm,
+                self.diameter_m,
+                s.modulation_arcsec,
+                self.geometry,
+                pupil=pupil,
+                n_modulation_points=[m.n_modulation_points for m in self.modulations],
+                backend=backend,
+                method=s.method,
+                kernels=kernels,
+                pupil_offset_px=self.pupil_offsets_px,
+                modulation_spacing_lambda_over_d=s.modulation_spacing_lambda_over_d,
+                **extra,
+            )
+        except ParameterError as exc:
+            raise ConfigError(config_key(exc.parameter, "wfs"), exc.reason) from None
+
+    def build_signals(self, optics: PolychromaticPyramid, alive_mask: np.ndarray) -> SlopeComputer:
+        """Sx/Sy on the valid pixels (illuminated enough and alive in all four pupils)."""
+        s = self.settings
+        valid = valid_pixel_map(optics.pupil, self.geometry, s.valid_threshold, alive_mask)
+        return SlopeComputer(self.geometry, valid, s.normalisation)
+
+    def substep_optics(
+        self, optics: PolychromaticPyramid, n_substeps: int, kernels: str = "numba"
+    ) -> SubModulatedPyramid:
+        """The same optics cut into ``n_substeps`` groups of modulation points."""
+        return SubModulatedPyramid(optics, n_substeps, kernels)
+
+    def cache_key(self) -> dict[str, Any]:
+        """The ``wfs`` keys (numerics options at their default left out, so that entries
+        made before those options existed stay valid)."""
+        wfs = asdict(self.settings)
+        wfs.pop("type", None)  # the one type of the entries made before the family
+        if wfs.get("focal_sampling") is None:
+            wfs.pop("focal_sampling", None)
+        if wfs.get("pupil_edge") == "binary":
+            wfs.pop("pupil_edge", None)
+        return wfs
+
+    def describe(self) -> dict[str, Any]:
+        """Sampling and per-band modulation, for ``soapy_pwfs info``."""
+        g = self.geometry
+        bands = [
+            {
+                "lambda_over_d_arcsec": lambda_over_d_rad(m.wavelength_nm, self.diameter_m)
+                / ARCSEC_RAD,
+                "modulation_lambda_over_d": m.modulation_lambda_over_d,
+                "modulation_points": m.n_modulation_points,
+            }
+            for m in self.modulations
+        ]
+        sampling = {
+            "phase_px_across_pupil": g.n_phase,
+            "phase_pixel_m": self.diameter_m / g.n_phase,
+            "detector_pupil_px": g.detector_pupil_px,
+            "detector_frame_px": g.detector_size_px,
+            "fft_size_px": g.fft_size,
+            "focal_px_per_lambda_over_d": g.focal_px_per_lambda_over_d,
+            "focal_field_lambda_over_d": g.field_of_view_lambda_over_d,
+            "pupil_edge": self.settings.pupil_edge,
+        }
+        return {"sampling": sampling, "bands": bands}
+
+    def modulation_points(self) -> tuple[int, ...]:
+        """Points on the modulation circle of each band."""
+        return tuple(m.n_modulation_points for m in self.modulations)
+
+    def sampling_fix(self, needed_pixel_m: float) -> str:
+        """The ``wfs.oversampling`` that gives phase pixels of at most ``needed_pixel_m``."""
+        n_det = self.settings.detector_pupil_px
+        needed = max(1, int(np.ceil(self.diameter_m / needed_pixel_m / n_det - 1e-9)))
+        return f"Use wfs.oversampling >= {needed} for results of record."

@@ -1,0 +1,130 @@
+"""A closed-loop simulation: a plan built into components, run by the one loop."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from soapy_pwfs.assembly.build import Components, build, build_atmosphere
+from soapy_pwfs.assembly.calibration import band_control_matrices
+from soapy_pwfs.assembly.plan import Plan, resolve
+from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.control.integrator import Integrator
+from soapy_pwfs.loop.engine import run_loop
+from soapy_pwfs.loop.modal_telemetry import ModalTelemetry
+from soapy_pwfs.loop.photon_stream import PhotonStreamSource
+from soapy_pwfs.loop.reconstruction import Reconstruction
+from soapy_pwfs.loop.sources import FrameModelSource, FrameSource
+from soapy_pwfs.telemetry import LoopResult
+from soapy_pwfs.threads import single_threaded_blas
+
+FrameCallback = Callable[[int, int, float], None]
+
+
+class Simulation:
+    """A closed-loop AO simulation built from a configuration.
+
+    Parameters
+    ----------
+    config : SimulationConfig or Plan
+        A configuration (resolved here: a ConfigError names a bad key before anything
+        is built) or its plan.
+    components : Components, optional
+        Pre-built components (from :func:`soapy_pwfs.assembly.build.build`), e.g. to
+        share a calibration between runs that differ only in seed.
+    progress : callable, optional
+        Called as ``progress(done, total)`` while calibrating.
+    cache_dir : pathlib.Path, optional
+        Cache of KL bases and interaction matrices; default the user cache.
+    """
+
+    def __init__(
+        self,
+        config: SimulationConfig | Plan,
+        components: Components | None = None,
+        progress: Callable[[int, int], None] | None = None,
+        cache_dir: Path | None = None,
+    ) -> None:
+        if components is None:
+            plan = config if isinstance(config, Plan) else resolve(config)
+            with single_threaded_blas():
+                components = build(plan, progress=progress, cache_dir=cache_dir)
+        self.components = components
+        self.plan = components.plan
+        self.config = self.plan.config
+        self._band_matrices: list[tuple[slice, np.ndarray]] | None = None
+
+    def band_matrices(self) -> list[tuple[slice, np.ndarray]]:
+        """Each band's own pseudo-inverse (:func:`band_control_matrices`), made once."""
+        if self._band_matrices is None:
+            self._band_matrices = band_control_matrices(self.components)
+        return self._band_matrices
+
+    def run(
+        self,
+        frames: int | None = None,
+        seed: int | None = None,
+        on_frame: FrameCallback | None = None,
+        keep_residuals_at: tuple[int, ...] = (),
+        modal_telemetry: bool | None = None,
+    ) -> LoopResult:
+        """Run the closed loop.
+
+        Parameters
+        ----------
+        frames : int, optional
+            Loop frames (modulation cycles); default ``config.loop.frames``.
+        seed : int, optional
+            Photon-noise seed; default ``config.seed``. The atmosphere's seed is fixed
+            at build time from ``config.seed``.
+        on_frame : callable, optional
+            ``on_frame(k, frames, strehl)`` after each frame (progress bars).
+        keep_residuals_at : tuple of int
+            Frames whose residual OPD is kept in ``LoopResult.residual_snapshots``.
+        modal_telemetry : bool, optional
+            Compute the per-frame modal telemetry (true, measured and per-band modes);
+            default ``config.output.save_modal_telemetry``. A caller that never reads
+            it (a sweep point) saves ~4 % per frame at 160 phase px; nothing else in the
+            result changes, as the telemetry never feeds the loop. The photon stream
+            keeps none.
+        """
+        with single_threaded_blas():
+            return self._run(frames, seed, on_frame, keep_residuals_at, modal_telemetry)
+
+    def _run(self, frames, seed, on_frame, keep_residuals_at, modal_telemetry) -> LoopResult:
+        c, cfg = self.components, self.config
+        n_frames = int(frames if frames is not None else cfg.loop.frames)
+        seed = cfg.seed if seed is None else seed
+        ctl = cfg.control
+        integrator = Integrator(c.dm.n_modes, ctl.gain, ctl.delay_frames, ctl.leak)
+        reconstruction = Reconstruction(c, integrator, self.band_matrices)
+        source = self._source(n_frames, seed)
+        keep_modes = cfg.output.save_modal_telemetry if modal_telemetry is None else modal_telemetry
+        keep_modes = keep_modes and isinstance(source, FrameModelSource)
+        bands = self.band_matrices() if keep_modes else []
+        telemetry = ModalTelemetry(c, n_frames, keep_modes, bands, reconstruction)
+        return run_loop(
+            c,
+            source,
+            n_frames,
+            integrator,
+            reconstruction,
+            telemetry,
+            on_frame,
+            frozenset(keep_residuals_at),
+        )
+
+    def _source(self, n_frames: int, seed: int) -> FrameSource:
+        """The frame model, or the photon stream when ``frame_builder`` asks for it."""
+        c = self.components
+        if not self.plan.uses_stream:
+            return FrameModelSource(c.sensor, c.atmosphere, np.random.default_rng([seed, 2]))
+        fb = self.config.frame_builder
+        step_s = self.plan.frame_time_s
+        if fb.turbulence_update == "substep":
+            step_s /= fb.n_substeps
+        # the same screens as the frame model's (seed and wind), read every step_s
+        atmosphere = build_atmosphere(self.config, c.plan.wfs.n_phase, step_s)
+        return PhotonStreamSource(c, atmosphere, n_frames, np.random.default_rng([seed, 3]))

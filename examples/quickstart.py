@@ -8,12 +8,12 @@ frames and prints the H-band Strehl. Run: ``python examples/quickstart.py``.
 import numpy as np
 
 from soapy_pwfs.atmosphere import Atmosphere, Layer
-from soapy_pwfs.control import Integrator, make_scheme, svd_control_matrix
+from soapy_pwfs.control import Integrator, svd_control_matrix
 from soapy_pwfs.detectors.mkid import MKIDDetector
 from soapy_pwfs.dm import ModalDM, make_kl_modes
+from soapy_pwfs.families.pyramid import pyramid_sensor
 from soapy_pwfs.optics import PolychromaticPyramid, circular_pupil, make_geometry
 from soapy_pwfs.science import ScienceCamera
-from soapy_pwfs.sensor import PyramidSensor
 
 D, obstruction, frame_time = 4.0, 0.14, 1e-3
 geometry = make_geometry(detector_pupil_px=20, oversampling=2, pupil_separation_px=4)
@@ -21,7 +21,7 @@ pupil = circular_pupil(geometry.n_phase, obstruction)
 
 pyramid = PolychromaticPyramid([1700.0], D, modulation_arcsec=0.2, geometry=geometry, pupil=pupil)
 detector = MKIDDetector((geometry.detector_size_px,) * 2, [1700.0], frame_time, dead_time_us=0.0)
-sensor = PyramidSensor(pyramid, detector, photons_per_band=[1e6], scheme=make_scheme("single"))
+sensor = pyramid_sensor(pyramid, detector, photons_per_band=[1e6])  # one band: itself
 
 dm = ModalDM(make_kl_modes(100, pupil, obstruction), pupil)
 interaction = sensor.interaction_matrix(dm.opd_nm, dm.n_modes, amplitude_nm=10.0)

@@ -45,7 +45,7 @@ sim.aoloop()
 wfs = sim.wfss[0]
 print(
     f"WFS: {type(wfs).__name__}, bands {wfs.pyramid.wavelengths_nm.tolist()} nm, "
-    f"scheme {wfs.sensor.scheme.name}, {wfs.n_measurements} slopes, "
+    f"scheme {wfs.plan.scheme.name}, {wfs.n_measurements} slopes, "
     f"{wfs.photons_per_band.round()} photons/frame/band (soapy {soapy.__version__})"
 )
 frames = sim.config.sim.nIters

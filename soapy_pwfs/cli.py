@@ -133,57 +133,15 @@ def _load(args):
 
 def cmd_info(args) -> int:
     """Print derived quantities."""
-    from soapy_pwfs.info import derived_quantities
+    from soapy_pwfs.info import derived_quantities, info_lines
 
     plan = _load(args)
-    config = plan.config
     info = derived_quantities(plan)
     if args.json:
         print(json.dumps(info, indent=2))
         return 0
-    s = info["sampling"]
-    print(f"config: {args.config}  ({config.name})")
-    print(
-        f"sampling: {s['phase_px_across_pupil']} phase px across the pupil "
-        f"({s['phase_pixel_m'] * 100:.1f} cm), {s['detector_pupil_px']} detector px per pupil, "
-        f"detector {s['detector_frame_px']}x{s['detector_frame_px']}, FFT {s['fft_size_px']}^2"
-    )
-    print(
-        f"focal plane: {s['focal_px_per_lambda_over_d']:.2f} px per lambda/D, field "
-        f"{s['focal_field_lambda_over_d']:g} lambda/D across (every band)"
-    )
-    print(f"modulation: {config.wfs.modulation_arcsec:g} arcsec on sky")
-    print(
-        f"{'band nm':>8} {'r0 m':>7} {'l/D mas':>8} {'mod l/D':>8} {'points':>6} "
-        f"{'photons/frame':>14} {'R':>6}"
-    )
-    for b in info["bands"]:
-        r = (
-            "-"  # a detector without energy resolution
-            if b["resolving_power"] is None
-            else "inf"
-            if b["resolving_power"] == float("inf")
-            else f"{b['resolving_power']:.1f}"
-        )
-        print(
-            f"{b['wavelength_nm']:8.0f} {b['r0_m']:7.3f} {b['lambda_over_d_arcsec'] * 1e3:8.2f} "
-            f"{b['modulation_lambda_over_d']:8.2f} {b['modulation_points']:6d} "
-            f"{b['photons_per_frame']:14.4g} {r:>6}"
-        )
-    sci = info["science"]
-    budget = info["fitting_error_budget"]
-    print(
-        f"science: {sci['wavelength_nm']:g} nm, r0 {sci['r0_m']:.3f} m, "
-        f"D/r0 {sci['d_over_r0']:.1f}; "
-        f"{info['dm_modes']} KL modes: fitting {budget['fitting_rad2']:.3f} rad^2, servo "
-        f"{budget['servo_rad2']:.3f} rad^2 -> Strehl ~{budget['strehl_expected']:.3f} "
-        "(Kolmogorov budget without noise or aliasing; a simulated loop with a finite "
-        "outer scale and phase sampling usually does better)"
-    )
-    print(
-        f"scheme: {plan.scheme.name}, detector: {config.detector.type}, "
-        f"gain {config.control.gain:g}, delay {config.control.delay_frames} frame(s)"
-    )
+    for line in info_lines(plan, info, args.config):
+        print(line)
     return 0
 
 

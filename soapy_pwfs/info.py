@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import math
 
-from soapy_pwfs.assembly.plan import Plan
+from soapy_pwfs.assembly.plan import Plan, resolve
 from soapy_pwfs.atmosphere import r0_at_wavelength
 from soapy_pwfs.config.schema import SimulationConfig
 
 
-def derived_quantities(plan: Plan) -> dict:
+def derived_quantities(plan: Plan | SimulationConfig) -> dict:
     """Sampling, per-band optics and photometry implied by a configuration's plan.
+
+    ``plan``: a plan, or a configuration (resolved here).
 
     Returns
     -------
@@ -21,6 +23,8 @@ def derived_quantities(plan: Plan) -> dict:
         points —, photons per frame, R) and ``science`` (r0 and D/r0 at the science
         band).
     """
+    if not isinstance(plan, Plan):
+        plan = resolve(plan)
     config = plan.config
     wfs = config.wfs
     described = plan.wfs.describe()
@@ -83,3 +87,59 @@ def fitting_servo_budget(config: SimulationConfig) -> dict:
         "greenwood_hz": f_g,
         "bandwidth_hz": f_c,
     }
+
+
+def _resolving_power_text(value) -> str:
+    if value is None:
+        return "-"  # a detector without energy resolution
+    return "inf" if value == float("inf") else f"{value:.1f}"
+
+
+def info_lines(plan: Plan, info: dict, source: str) -> list[str]:
+    """The text of ``soapy_pwfs info`` for ``info = derived_quantities(plan)``."""
+    config = plan.config
+    s = info["sampling"]
+    lines = [f"config: {source}  ({config.name})"]
+    if "fft_size_px" in s:  # the pyramid's grids
+        lines += [
+            f"sampling: {s['phase_px_across_pupil']} phase px across the pupil "
+            f"({s['phase_pixel_m'] * 100:.1f} cm), {s['detector_pupil_px']} detector px per "
+            f"pupil, detector {s['detector_frame_px']}x{s['detector_frame_px']}, FFT "
+            f"{s['fft_size_px']}^2",
+            f"focal plane: {s['focal_px_per_lambda_over_d']:.2f} px per lambda/D, field "
+            f"{s['focal_field_lambda_over_d']:g} lambda/D across (every band)",
+            f"modulation: {config.wfs.modulation_arcsec:g} arcsec on sky",
+            f"{'band nm':>8} {'r0 m':>7} {'l/D mas':>8} {'mod l/D':>8} {'points':>6} "
+            f"{'photons/frame':>14} {'R':>6}",
+        ]
+        for b in info["bands"]:
+            lines.append(
+                f"{b['wavelength_nm']:8.0f} {b['r0_m']:7.3f} "
+                f"{b['lambda_over_d_arcsec'] * 1e3:8.2f} {b['modulation_lambda_over_d']:8.2f} "
+                f"{b['modulation_points']:6d} {b['photons_per_frame']:14.4g} "
+                f"{_resolving_power_text(b['resolving_power']):>6}"
+            )
+    else:  # another wavefront sensor: its own sampling numbers, as it names them
+        own = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in s.items())
+        lines += [
+            f"sampling ({config.wfs.type}): {own}",
+            f"{'band nm':>8} {'r0 m':>7} {'photons/frame':>14} {'R':>6}",
+        ]
+        for b in info["bands"]:
+            lines.append(
+                f"{b['wavelength_nm']:8.0f} {b['r0_m']:7.3f} {b['photons_per_frame']:14.4g} "
+                f"{_resolving_power_text(b['resolving_power']):>6}"
+            )
+    sci = info["science"]
+    budget = info["fitting_error_budget"]
+    lines += [
+        f"science: {sci['wavelength_nm']:g} nm, r0 {sci['r0_m']:.3f} m, "
+        f"D/r0 {sci['d_over_r0']:.1f}; "
+        f"{info['dm_modes']} KL modes: fitting {budget['fitting_rad2']:.3f} rad^2, servo "
+        f"{budget['servo_rad2']:.3f} rad^2 -> Strehl ~{budget['strehl_expected']:.3f} "
+        "(Kolmogorov budget without noise or aliasing; a simulated loop with a finite "
+        "outer scale and phase sampling usually does better)",
+        f"scheme: {plan.scheme.name}, detector: {config.detector.type}, "
+        f"gain {config.control.gain:g}, delay {config.control.delay_frames} frame(s)",
+    ]
+    return lines

@@ -56,9 +56,7 @@ def run_folder_bytes(config: SimulationConfig, derived: dict | None = None) -> i
     config and summary. ``derived``: :func:`~soapy_pwfs.info.derived_quantities` of
     ``config`` when the caller has it already.
     """
-    sampling = (derived if derived is not None else derived_quantities(resolve(config)))[
-        "sampling"
-    ]
+    sampling = (derived if derived is not None else derived_quantities(resolve(config)))["sampling"]
     frames, n_modes = config.loop.frames, config.dm.n_modes
     n_bands = len(config.wfs.wavelengths_nm)
     modal_arrays = (2 + n_bands if config.output.save_modal_telemetry else 0) + n_bands

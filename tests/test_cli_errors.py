@@ -313,13 +313,13 @@ CASES = [
 @pytest.fixture
 def no_building(monkeypatch):
     """Fail the test if any case gets as far as building components."""
-    import soapy_pwfs.build
+    import soapy_pwfs.assembly.build
 
     def refuse(*args, **kwargs):
         raise AssertionError("a bad input reached the build step")
 
-    monkeypatch.setattr(soapy_pwfs.build, "build", refuse)
-    monkeypatch.setattr("soapy_pwfs.loop.build", refuse)
+    monkeypatch.setattr(soapy_pwfs.assembly.build, "build", refuse)
+    monkeypatch.setattr("soapy_pwfs.loop.simulation.build", refuse)
 
 
 @pytest.mark.parametrize("name, make_argv, must_name", CASES, ids=[c[0] for c in CASES])
@@ -375,7 +375,7 @@ def test_an_internal_error_is_one_line_exit_1(tmp_path, capsys, monkeypatch):
 
 def test_a_number_without_a_dot_is_a_number(tmp_path, capsys):
     """YAML 1.1 reads 1e-6 as text; on the command line and in files it is a float."""
-    from soapy_pwfs.config import load_config
+    from soapy_pwfs.assembly import load_config
 
     assert cli._parse_overrides(["photometry.throughput=1e-6"]) == {"photometry.throughput": 1e-6}
     path = tmp_path / "e.yaml"

@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from soapy_pwfs.config import config_from_dict, dump_config, load_config
+from soapy_pwfs.assembly import config_from_dict, load_config
+from soapy_pwfs.config import dump_config
 from soapy_pwfs.config.docs import configuration_markdown
 from soapy_pwfs.errors import ConfigError
 
@@ -109,7 +110,10 @@ def test_infinite_resolving_power_is_accepted_in_yaml(tmp_path):
 
 
 def test_coarse_sampling_warns_for_any_sensing_band_in_any_scheme():
-    from soapy_pwfs.config.validate import required_oversampling, sampling_warnings
+    from soapy_pwfs.assembly import resolve
+
+    def sampling_warnings(config) -> list[str]:
+        return [w for w in resolve(config).warnings if w.startswith("wfs.oversampling")]
 
     single500 = config_from_dict(
         {"wfs": {"wavelengths_nm": [500, 1700]}, "control": {"scheme": "single", "band": 0}}
@@ -118,7 +122,6 @@ def test_coarse_sampling_warns_for_any_sensing_band_in_any_scheme():
     assert len(warnings) == 1 and "wfs.oversampling >= 4" in warnings[0]
     assert "drifts" in warnings[0]
     # r0(500 nm) = 0.12 m needs 2 px of 8 m / (40 k): k >= 3.33
-    assert required_oversampling(single500) == 4
     fine = config_from_dict(
         {
             "wfs": {"wavelengths_nm": [500, 1700], "oversampling": 4},
@@ -137,4 +140,10 @@ def test_coarse_sampling_warns_for_any_sensing_band_in_any_scheme():
     good_seeing = config_from_dict(
         {"wfs": {"wavelengths_nm": [500, 1700]}, "atmosphere": {"r0_500nm_m": 0.2}}
     )
-    assert sampling_warnings(good_seeing) == [] and required_oversampling(good_seeing) == 2
+    assert sampling_warnings(good_seeing) == []
+    # and just below 2 px it asks for exactly the oversampling that reaches 2 px
+    worse = config_from_dict(
+        {"wfs": {"wavelengths_nm": [500, 1700]}, "atmosphere": {"r0_500nm_m": 0.19}}
+    )
+    (line,) = sampling_warnings(worse)
+    assert "wfs.oversampling >= 3" in line

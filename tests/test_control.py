@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from soapy_pwfs.build import build
-from soapy_pwfs.config import config_from_dict
+from soapy_pwfs.assembly import config_from_dict
+from soapy_pwfs.assembly.build import build
 from soapy_pwfs.control.reconstructor import svd_control_matrix
-from soapy_pwfs.control.schemes import make_scheme
 from soapy_pwfs.errors import ParameterError
+from soapy_pwfs.families.pyramid import pyramid_sensor
+from soapy_pwfs.families.schemes import make_scheme
 from soapy_pwfs.optics.slopes import quadrant_images, valid_pixel_map
-from soapy_pwfs.sensor import PyramidSensor
 from tests.helpers import small
 
 TWO_BANDS = {
@@ -38,8 +38,8 @@ def two_band():
 
 def _sensor_for(components, scheme):
     n_bands = len(components.config.wfs.wavelengths_nm)
-    return PyramidSensor(
-        components.pyramid,
+    return pyramid_sensor(
+        components.optics,
         components.detector,
         components.photons_per_band,
         make_scheme(scheme, 0, n_bands),
@@ -51,8 +51,8 @@ def test_combined_matrix_is_the_stack_of_band_matrices(two_band):
     im = c.interaction
     bands = []
     for b in range(2):
-        sensor = PyramidSensor(
-            c.pyramid, c.detector, c.photons_per_band, make_scheme("single", b, 2)
+        sensor = pyramid_sensor(
+            c.optics, c.detector, c.photons_per_band, make_scheme("single", b, 2)
         )
         bands.append(sensor.interaction_matrix(c.dm.opd_nm, c.dm.n_modes, 10.0))
     assert np.allclose(im, np.vstack(bands), rtol=1e-6, atol=1e-9)
@@ -66,12 +66,12 @@ def test_summed_matrix_is_the_flux_weighted_sum_of_band_matrices(two_band):
     summed = _sensor_for(c, "summed").interaction_matrix(c.dm.opd_nm, c.dm.n_modes, 1.0)
     bands, flux = [], []
     for b in range(2):
-        sensor = PyramidSensor(
-            c.pyramid, c.detector, c.photons_per_band, make_scheme("single", b, 2)
+        sensor = pyramid_sensor(
+            c.optics, c.detector, c.photons_per_band, make_scheme("single", b, 2)
         )
         bands.append(sensor.interaction_matrix(c.dm.opd_nm, c.dm.n_modes, 1.0))
-        quads = quadrant_images(sensor.reference_frames[b], c.pyramid.geometry)
-        flux.append(quads.sum(axis=0)[sensor.valid].mean())
+        quads = quadrant_images(sensor.reference_frames[b], c.optics.geometry)
+        flux.append(quads.sum(axis=0)[sensor.signals.valid].mean())
     weights = np.array(flux) / np.sum(flux)
     expected = weights[0] * bands[0] + weights[1] * bands[1]
     assert np.linalg.norm(summed - expected) / np.linalg.norm(expected) < 2e-3
@@ -119,12 +119,12 @@ def test_dead_pixels_leave_the_valid_map_and_the_interaction_matrix():
         )
     )
     c = build(cfg)
-    geometry = c.pyramid.geometry
+    geometry = c.optics.geometry
     geometric = valid_pixel_map(c.pupil, geometry)
     alive = quadrant_images(c.detector.alive_mask, geometry).all(axis=0)
-    assert np.array_equal(c.sensor.valid, geometric & alive)
-    assert c.sensor.valid.sum() < geometric.sum()
-    assert c.interaction.shape[0] == 2 * c.sensor.valid.sum()
+    assert np.array_equal(c.sensor.signals.valid, geometric & alive)
+    assert c.sensor.signals.valid.sum() < geometric.sum()
+    assert c.interaction.shape[0] == 2 * c.sensor.signals.valid.sum()
     # dead pixels record nothing, whatever the light
     frames, _ = c.sensor.measure(np.zeros((geometry.n_phase,) * 2), np.random.default_rng(0))
     assert np.all(frames[:, ~c.detector.alive_mask] == 0)
@@ -166,6 +166,6 @@ def test_mmse_scheme_builds_and_shrinks_noisy_modes():
 
 def test_channel_slices_cover_each_band_of_the_slope_vector(two_band):
     sensor = two_band.sensor
-    n_valid = int(sensor.valid.sum())
+    n_valid = int(sensor.signals.valid.sum())
     assert sensor.n_slopes == two_band.interaction.shape[0] == 2 * 2 * n_valid
     assert sensor.channel_slices == [slice(0, 2 * n_valid), slice(2 * n_valid, 4 * n_valid)]

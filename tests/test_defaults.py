@@ -15,22 +15,22 @@ import math
 
 import pytest
 
-from soapy_pwfs.control.og_estimator import BandOpticalGainEstimator
 from soapy_pwfs.atmosphere import Atmosphere
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.integrator import Integrator
+from soapy_pwfs.control.og_estimator import BandOpticalGainEstimator
 from soapy_pwfs.control.reconstructor import svd_control_matrix
-from soapy_pwfs.control.reconstructors import SVDReconstructor
 from soapy_pwfs.detectors.ccd import CCDDetector
 from soapy_pwfs.detectors.mkid import MKIDDetector, PhotonStream
 from soapy_pwfs.families import DETECTORS
+from soapy_pwfs.families.pyramid import pyramid_sensor
+from soapy_pwfs.families.reconstructors import SVDReconstructor
 from soapy_pwfs.optics.fft import _PLANNER_FLAGS, FFTBackend
 from soapy_pwfs.optics.geometry import circular_pupil, make_geometry
 from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
 from soapy_pwfs.optics.pyramid import default_modulation_points
 from soapy_pwfs.photometry import photons_per_frame
 from soapy_pwfs.science import ScienceCamera
-from soapy_pwfs.sensor import PyramidSensor
 
 
 def _identity(value):
@@ -55,10 +55,10 @@ FEEDS = [
     ("detector[mkid].dark_count_rate_hz", MKIDDetector, "dark_count_rate_hz", _identity),
     ("detector[ccd].read_noise_e", CCDDetector, "read_noise_e", _identity),
     ("detector[ccd].quantum_efficiency", CCDDetector, "quantum_efficiency", _one_for_all),
-    ("detector.photon_noise", PyramidSensor, "photon_noise", _identity),
+    ("detector.photon_noise", pyramid_sensor, "photon_noise", _identity),
     ("atmosphere.interpolation_order", Atmosphere, "interpolation_order", _identity),
-    ("wfs.normalisation", PyramidSensor, "normalisation", _identity),
-    ("wfs.valid_threshold", PyramidSensor, "valid_threshold", _identity),
+    ("wfs.normalisation", pyramid_sensor, "normalisation", _identity),
+    ("wfs.valid_threshold", pyramid_sensor, "valid_threshold", _identity),
     ("wfs.method", PolychromaticPyramid, "method", _identity),
     ("wfs.focal_sampling", make_geometry, "focal_sampling", _identity),
     ("wfs.pupil_edge", circular_pupil, "edge", _identity),
@@ -108,7 +108,6 @@ FEEDS = [
     ("photometry.magnitude", photons_per_frame, "magnitude", _identity),
     ("photometry.model", photons_per_frame, "model", _identity),
     ("dm.n_modes", Integrator, "n_modes", _identity),
-    ("control.scheme", PyramidSensor, "scheme", _identity),
 ]
 
 #: Keys whose value reaches a parameter with another meaning of "default", and why
@@ -121,6 +120,8 @@ NOT_FEEDS = {
     "control.optical_gain_compensation": "'none' means no GainCompensation is made at all",
     "dispersion.reference_wavelength_nm": "the prism's registration wavelength, not the "
     "MKID's resolving-power reference of the same name",
+    "control.scheme": "pyramid_sensor's reduction defaults to the combined scheme's "
+    "(separate bands) for several bands and to the band alone for one",
 }
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from soapy_pwfs.config import config_from_dict
+from soapy_pwfs.assembly import config_from_dict
 from soapy_pwfs.errors import ConfigError, ParameterError
 from soapy_pwfs.optics.dispersion import (
     D_LINE_NM,
@@ -236,7 +236,8 @@ _DISPERSION = {
 def _loop(
     detector: str, dispersed: bool, calibrated_achromatic: bool = False
 ) -> tuple[float, float, np.ndarray | None]:
-    from soapy_pwfs.build import build_optics
+    from soapy_pwfs.assembly import resolve
+    from soapy_pwfs.assembly.build import build_optics
     from soapy_pwfs.loop import Simulation
 
     data = small(
@@ -252,13 +253,13 @@ def _loop(
         data["dispersion"] = _DISPERSION
     sim = Simulation(config_from_dict(data))
     if calibrated_achromatic:  # reference and interaction matrix without the dispersion
-        sim.components.sensor.pyramid = build_optics(
-            config_from_dict(data | {"dispersion": _DISPERSION})
+        sim.components.sensor.optics = build_optics(
+            resolve(config_from_dict(data | {"dispersion": _DISPERSION}))
         )[1]
-        sim.components.pyramid = sim.components.sensor.pyramid
+        sim.components.optics = sim.components.sensor.optics
     result = sim.run()
     rms = float(np.mean(result.residual_rms_nm[40:]))
-    return result.long_exposure_strehl, rms, sim.components.pyramid.propagator.pupil_offset_px
+    return result.long_exposure_strehl, rms, sim.components.optics.propagator.pupil_offset_px
 
 
 @pytest.fixture(scope="module")
@@ -288,9 +289,10 @@ def test_a_dispersed_band_loses_strehl_and_per_band_calibration_recovers_it(loop
 def test_measured_bands_sum_sub_bands_after_the_mkid_confusion():
     """An MKID's energy bins wider than the simulated sub-bands: detected sub-band frames
     (after the band confusion of the MKID model) are summed into contiguous groups."""
-    from soapy_pwfs.build import build_detector, build_optics, photons_for
-    from soapy_pwfs.control.schemes import make_scheme
-    from soapy_pwfs.sensor import PyramidSensor
+    from soapy_pwfs.assembly import resolve
+    from soapy_pwfs.assembly.build import build_detector, build_optics
+    from soapy_pwfs.families.pyramid import pyramid_sensor
+    from soapy_pwfs.families.schemes import make_scheme
 
     waves = [1400.0, 1550.0, 1700.0, 1850.0]
     data = small(
@@ -299,18 +301,18 @@ def test_measured_bands_sum_sub_bands_after_the_mkid_confusion():
         control={"scheme": "combined"},
         dispersion={"measured_bands": 2},
     )
-    config = config_from_dict(data)
-    _, pyramid = build_optics(config)
-    detector = build_detector(config, (pyramid.geometry.detector_size_px,) * 2)
-    photons = photons_for(config)
-    grouped = PyramidSensor(
+    plan = resolve(config_from_dict(data))
+    _, pyramid = build_optics(plan)
+    detector = build_detector(plan)
+    photons = plan.photons_per_band
+    grouped = pyramid_sensor(
         pyramid, detector, photons, make_scheme("combined"), band_groups=np.array([0, 0, 1, 1])
     )
-    plain = PyramidSensor(pyramid, detector, photons, make_scheme("combined"))
+    plain = pyramid_sensor(pyramid, detector, photons, make_scheme("combined"))
     flat = np.zeros((1, pyramid.geometry.n_phase, pyramid.geometry.n_phase))
     sub = plain.expected_frames(flat)[0]
     bins = grouped.expected_frames(flat)[0]
-    assert bins.shape[0] == 2 and grouped.n_slopes == 2 * plain.slopes.n_slopes
+    assert bins.shape[0] == 2 and grouped.n_slopes == 2 * plain.signals.n_slopes
     np.testing.assert_allclose(bins[0], sub[0] + sub[1])
     np.testing.assert_allclose(bins[1], sub[2] + sub[3])
     # The confusion leaks light across the bin edge: the blue bin holds red photons.

@@ -13,18 +13,12 @@ from typing import ClassVar
 import numpy as np
 import pytest
 
-from soapy_pwfs.build import build, calibration_inputs
-from soapy_pwfs.config import config_from_dict, dump_config
+from soapy_pwfs.assembly import config_from_dict, resolve
+from soapy_pwfs.assembly.build import build, calibration_inputs
+from soapy_pwfs.config import dump_config
 from soapy_pwfs.config.docs import configuration_markdown
 from soapy_pwfs.config.schema import DetectorConfig, spec
-from soapy_pwfs.control.band_reduction import SeparateBands, SingleBand, SummedBands
 from soapy_pwfs.control.reconstructor import ControlMatrix
-from soapy_pwfs.control.reconstructors import (
-    MMSEReconstructor,
-    SVDReconstructor,
-    WeightedReconstructor,
-)
-from soapy_pwfs.control.schemes import PAPER_SCHEMES, control_scheme, make_scheme
 from soapy_pwfs.detectors.ccd import CCDDetector
 from soapy_pwfs.detectors.mkid import MKIDDetector
 from soapy_pwfs.errors import ConfigError
@@ -38,6 +32,13 @@ from soapy_pwfs.families import (
     Reconstructor,
     detector_member,
 )
+from soapy_pwfs.families.band_reductions import SeparateBands, SingleBand, SummedBands
+from soapy_pwfs.families.reconstructors import (
+    MMSEReconstructor,
+    SVDReconstructor,
+    WeightedReconstructor,
+)
+from soapy_pwfs.families.schemes import PAPER_SCHEMES, control_scheme, make_scheme
 from soapy_pwfs.loop import Simulation
 from tests.helpers import small
 
@@ -81,6 +82,9 @@ class GainDetector:
 
     def detect(self, photons: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         return self.gain * rng.poisson(photons).astype(float)
+
+    def count_variance(self, counts: np.ndarray) -> np.ndarray:
+        return self.gain * np.asarray(counts, dtype=float)  # gain^2 x Poisson(counts / gain)
 
 
 class GainMember:
@@ -162,9 +166,9 @@ def test_a_registered_toy_detector_runs_through_build_and_the_loop(toy_members):
     )
     # global normalisation divides the gain out of the slopes
     np.testing.assert_allclose(components.interaction, reference.interaction, atol=1e-9)
-    assert calibration_inputs(toy, components.photons_per_band)["detector"][
-        "gain_e_per_photon"
-    ] == pytest.approx(3.0)
+    assert calibration_inputs(components.plan)["detector"]["gain_e_per_photon"] == pytest.approx(
+        3.0
+    )
     result = Simulation(toy, components).run()
     assert len(result.strehl) == 12 and np.all(np.isfinite(result.strehl))
     # its own keys are checked with its own bounds and messages, naming the exact key
@@ -197,8 +201,8 @@ def test_a_registered_toy_reconstructor_makes_the_control_matrix(toy_members):
     )
     assert config.control.scheme is None  # not one of the paper's pairs
     components = build(config)
-    assert isinstance(components.sensor.scheme.reduction, SeparateBands)  # the default
-    assert components.sensor.scheme.name == "separate+toy_tikhonov"
+    assert isinstance(components.sensor.reduction, SeparateBands)  # the default
+    assert components.plan.scheme.name == "separate+toy_tikhonov"
     h = components.interaction
     s0 = np.linalg.svd(h, compute_uv=False)[0]
     expected = np.linalg.solve(h.T @ h + 1e-2 * s0**2 * np.eye(h.shape[1]), h.T)
@@ -268,10 +272,9 @@ def test_conflicting_and_new_pairs():
 
 def test_the_calibration_key_asks_the_band_reduction():
     two = {"wfs": {"wavelengths_nm": [1000.0, 1700.0]}}
-    photons = np.array([1.0, 1.0])
 
     def reduction(control):
-        return calibration_inputs(config_from_dict({**two, "control": control}), photons)[
+        return calibration_inputs(resolve(config_from_dict({**two, "control": control})))[
             "reduction"
         ]
 
@@ -284,11 +287,16 @@ def test_the_calibration_key_asks_the_band_reduction():
 def test_the_frame_time_enters_the_calibration_key_only_when_counts_are_not_linear():
     """Dead time acts per frame: the matrix of a non-linear MKID depends on the frame
     time even at a fixed photons-per-frame, so a cached one must not be reused."""
-    photons = np.array([1.0e4])
 
     def key(detector, rate_hz):
-        cfg = config_from_dict(small(detector=detector, loop={"frame_rate_hz": rate_hz}))
-        return calibration_inputs(cfg, photons)
+        cfg = config_from_dict(
+            small(
+                detector=detector,
+                loop={"frame_rate_hz": rate_hz},
+                photometry={"photons_per_frame": [1.0e4]},
+            )
+        )
+        return calibration_inputs(resolve(cfg))
 
     linear = {"type": "mkid", "dead_time_us": 0.0}
     dead = {"type": "mkid", "dead_time_us": 10.0}
@@ -373,11 +381,10 @@ def test_one_value_lists_are_repeated_per_band_at_load():
 
 def test_the_no_signal_warning_asks_the_member_about_background():
     """Dark counts drive a starless loop: the warning says so only when the member has them."""
-    from soapy_pwfs.preflight import flux_warnings
 
     def warning(detector):
         cfg = config_from_dict(small(detector=detector, photometry={"magnitude": 30.0}))
-        (line,) = flux_warnings(cfg)
+        (line,) = resolve(cfg).warnings
         return line
 
     assert "dark and hot-pixel" in warning({"type": "mkid", "dark_count_rate_hz": 100.0})

@@ -11,7 +11,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-from soapy_pwfs.config import config_from_dict, load_config
+from soapy_pwfs.assembly import config_from_dict, load_config
 from soapy_pwfs.config.schema import ControlConfig, spec
 from soapy_pwfs.experiments.sweep import fingerprint
 

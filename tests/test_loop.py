@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from soapy_pwfs.build import build
-from soapy_pwfs.config import config_from_dict
+from soapy_pwfs.assembly import config_from_dict
+from soapy_pwfs.assembly.build import build
 from soapy_pwfs.control.integrator import Integrator
 from soapy_pwfs.loop import Simulation
 from tests.helpers import small

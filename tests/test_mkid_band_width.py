@@ -121,11 +121,11 @@ def test_bad_widths_are_refused():
 
 
 def test_build_passes_the_configured_widths():
-    from soapy_pwfs.build import build_detector
-    from soapy_pwfs.config.loader import load_config
+    from soapy_pwfs.assembly import load_plan
+    from soapy_pwfs.assembly.build import build_detector
 
-    config = load_config(REPO / "conf" / "mkid_5band.yaml")  # R = 30, 300 nm contiguous
-    det = build_detector(config, (4, 4))
+    plan = load_plan(REPO / "conf" / "mkid_5band.yaml")  # R = 30, 300 nm contiguous
+    det = build_detector(plan, (4, 4))
     np.testing.assert_array_equal(det.band_widths_nm, SPACING)
     np.testing.assert_allclose(
         det.confusion_matrix,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from soapy_pwfs.config import config_from_dict
+from soapy_pwfs.assembly import config_from_dict
 from soapy_pwfs.errors import ConfigError, ParameterError
 from soapy_pwfs.optics import Pyramid, SlopeComputer, circular_pupil, make_geometry
 from soapy_pwfs.optics.fft import FFTBackend
@@ -103,14 +103,15 @@ def test_accuracy_profile_fills_unset_keys_and_keeps_explicit_ones():
 
 
 def test_options_reach_the_built_sensor():
-    from soapy_pwfs.build import build_optics, calibration_key, photons_for
+    from soapy_pwfs.assembly import resolve
+    from soapy_pwfs.assembly.build import build_optics, calibration_key
 
     from .helpers import small
 
-    cfg = config_from_dict(small(wfs={"focal_sampling": 4.0, "pupil_edge": "grey"}))
+    cfg = resolve(config_from_dict(small(wfs={"focal_sampling": 4.0, "pupil_edge": "grey"})))
     pupil, pyramid = build_optics(cfg)
     assert pyramid.geometry.focal_px_per_lambda_over_d >= 4.0
     assert 0 < pupil[pupil < 1].max() < 1  # grey edge pixels
-    base = config_from_dict(small())
+    base = resolve(config_from_dict(small()))
     # the options are part of the calibration key
-    assert calibration_key(cfg, photons_for(cfg)) != calibration_key(base, photons_for(base))
+    assert calibration_key(cfg) != calibration_key(base)

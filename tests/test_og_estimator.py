@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from soapy_pwfs.assembly import config_from_dict
+from soapy_pwfs.assembly.build import build
+from soapy_pwfs.control.og_compensation import GainCompensation
 from soapy_pwfs.control.og_estimator import (
     BandOpticalGainEstimator,
     gain_model,
     kappa_from_ratios,
 )
-from soapy_pwfs.build import build
-from soapy_pwfs.config import config_from_dict
-from soapy_pwfs.control.og_compensation import GainCompensation
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.loop import Simulation
 from tests.helpers import small

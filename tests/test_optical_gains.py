@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from soapy_pwfs.analysis.optical_gains import optical_gains, run_optical_gains
-from soapy_pwfs.config import config_from_dict
+from soapy_pwfs.assembly import config_from_dict
 from soapy_pwfs.info import derived_quantities
 from soapy_pwfs.loop import Simulation
 from soapy_pwfs.outputs import write_run
@@ -55,7 +55,7 @@ def test_sensitivity_gains_fall_with_residual_and_more_at_short_wavelength():
     ~100 nm RMS lowers them, and lowers them more at 600 nm than at 1700 nm, where the
     same OPD is a smaller phase (the paper's mode-16 gains: 0.33 at 500, 0.93 at 1700)."""
     from soapy_pwfs.analysis.optical_gains import sensitivity_gains
-    from soapy_pwfs.build import build
+    from soapy_pwfs.assembly.build import build
 
     results = {}
     for wave in (600.0, 1700.0):

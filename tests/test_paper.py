@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from soapy_pwfs.config.validate import sampling_warnings
+from soapy_pwfs.assembly import resolve
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.experiments.paper import (
     _config_for,
@@ -48,9 +48,9 @@ def test_every_run_of_every_definition_is_valid_and_unwarned(path, profile):
         assert fig.x_values and fig.variants
         for body in sweep_variants(fig).values():
             config = _config_for(fig, {k: v for k, v in body.items()})
-            assert sampling_warnings(config) == [], (path.name, body)
+            assert resolve(config).warnings == (), (path.name, body)
     else:
-        assert sampling_warnings(_config_for(fig)) == []
+        assert resolve(_config_for(fig)).warnings == ()
     if profile == "full" and fig.kind == "sweep":
         assert fig.seeds == 4  # the paper's four atmospheres
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from soapy_pwfs.config import config_from_dict
+from soapy_pwfs.assembly import config_from_dict
 from soapy_pwfs.detectors.mkid import MKIDDetector, PhotonStream, dead_time_loss
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.loop import Simulation
@@ -210,11 +210,11 @@ def test_dm_update_schedule_follows_the_latency():
 
 
 def test_sub_frame_turbulence_matches_the_frame_atmosphere():
-    from soapy_pwfs.stream.loop import stream_atmosphere
+    from soapy_pwfs.assembly.build import build_atmosphere
 
     config = config_from_dict(small(atmosphere={"layers": [{"wind_speed_m_s": 7.3}]}))
-    coarse = stream_atmosphere(config, 32, 1e-3)
-    fine = stream_atmosphere(config, 32, 2.5e-4)
+    coarse = build_atmosphere(config, 32, 1e-3)
+    fine = build_atmosphere(config, 32, 2.5e-4)
     np.testing.assert_allclose(fine.opd_nm(), coarse.opd_nm())
     for _ in range(3):
         coarse.step()
@@ -227,15 +227,18 @@ def test_sub_frame_turbulence_matches_the_frame_atmosphere():
 
 _DIGEST_SCRIPT = """
 import hashlib, json
-import soapy_pwfs.stream.loop as stream_loop
+import soapy_pwfs.loop.photon_stream as stream_source
 from tests.helpers import small
-from soapy_pwfs.config import config_from_dict
+from soapy_pwfs.assembly import config_from_dict
 from soapy_pwfs.loop import Simulation
 
-def forbidden(*args, **kwargs):
-    raise AssertionError("the default configuration must not run the stream loop")
+class Forbidden:
+    def __init__(self, *args, **kwargs):
+        raise AssertionError("the default configuration must not run the photon stream")
 
-stream_loop.run_stream = forbidden
+stream_source.PhotonStreamSource = Forbidden
+import soapy_pwfs.loop.simulation as simulation
+simulation.PhotonStreamSource = Forbidden
 base = {"loop": {"frames": 30, "burn_in_frames": 10}}
 base["numerics"] = {"fft_planner": "estimate", "cache": False}
 out = []
@@ -329,7 +332,7 @@ def test_bad_frame_builder_settings_name_their_key(frame_builder, extra, key):
 
 
 def test_info_warns_when_fixed_count_frames_are_shorter_than_a_cycle():
-    from soapy_pwfs.config.validate import sampling_warnings
+    from soapy_pwfs.assembly import resolve
 
     def warnings(n: int) -> list[str]:
         fc = {"photons_per_frame": n, "update_every_photons": n}
@@ -339,7 +342,7 @@ def test_info_warns_when_fixed_count_frames_are_shorter_than_a_cycle():
                 frame_builder={"type": "fixed_count", "fixed_count": fc},
             )
         )
-        return sampling_warnings(config)
+        return list(resolve(config).warnings)
 
     short = warnings(20000)
     assert len(short) == 1 and "frame_builder.fixed_count.photons_per_frame" in short[0]

@@ -9,9 +9,9 @@ import pathlib
 import numpy as np
 import pytest
 
-import soapy_pwfs.loop
+import soapy_pwfs.loop.modal_telemetry
 from soapy_pwfs import cache
-from soapy_pwfs.config.loader import config_from_dict
+from soapy_pwfs.assembly import config_from_dict
 from soapy_pwfs.loop import Simulation
 from soapy_pwfs.optics.geometry import circular_pupil
 from soapy_pwfs.science import ScienceCamera
@@ -102,8 +102,8 @@ def test_measure_is_optics_then_hook_then_detector():
     sim = Simulation(config_from_dict(small()))
     sensor = sim.components.sensor
     events = []
-    optics, detector = sensor.pyramid.intensity, sensor.detector.detect
-    sensor.pyramid.intensity = lambda opd: events.append("optics") or optics(opd)
+    optics, detector = sensor.optics.intensity, sensor.detector.detect
+    sensor.optics.intensity = lambda opd: events.append("optics") or optics(opd)
     sensor.detector.detect = lambda p, rng: events.append("detector") or detector(p, rng)
     opd = sim.components.atmosphere.opd_nm()
     frames, slopes = sensor.measure(opd, np.random.default_rng(4), lambda: events.append("hook"))
@@ -114,7 +114,7 @@ def test_measure_is_optics_then_hook_then_detector():
 
 def _serial_loop(c, cfg, n_frames, seed):
     """The loop of docs/DESIGN, one step after the other on one thread."""
-    from soapy_pwfs.calibration import band_control_matrices
+    from soapy_pwfs.assembly.calibration import band_control_matrices
     from soapy_pwfs.control.integrator import Integrator
 
     rng = np.random.default_rng([seed, 2])
@@ -146,7 +146,7 @@ def test_the_threaded_loop_is_bit_identical_to_a_serial_loop(tmp_path, monkeypat
     The one exception is the true-mode telemetry projected in blocks of frames (5: 12
     frames cross two blocks and end in a partial one): float32 rounding only.
     """
-    monkeypatch.setattr(soapy_pwfs.loop, "TRUE_MODE_BLOCK_FRAMES", block)
+    monkeypatch.setattr(soapy_pwfs.loop.modal_telemetry, "TRUE_MODE_BLOCK_FRAMES", block)
     raw = small(
         wfs={"wavelengths_nm": [700.0, 1700.0], "bandwidths_nm": [70.0, 170.0]},
         control={"scheme": "combined"},

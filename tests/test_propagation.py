@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from soapy_pwfs.config import config_from_dict
+from soapy_pwfs.assembly import config_from_dict
 from soapy_pwfs.errors import ConfigError, ParameterError
 from soapy_pwfs.optics import kernels as kernel_module
 from soapy_pwfs.optics import polychromatic
@@ -177,18 +177,20 @@ def test_config_check_refuses_exactly_what_the_optics_refuse():
 def test_frame_builder_counts_the_points_the_optics_build():
     """The photon-stream checks count modulation points with the optics' own rule,
     spacing included (they used to ignore wfs.modulation_spacing_lambda_over_d)."""
-    from soapy_pwfs.build import build_optics
+    from soapy_pwfs.assembly import resolve
+    from soapy_pwfs.assembly.build import build_optics
     from soapy_pwfs.info import derived_quantities
-    from soapy_pwfs.stream.builders import modulation_points_per_band
 
-    config = config_from_dict(
-        small(wfs={"wavelengths_nm": WAVES, "modulation_spacing_lambda_over_d": 0.5})
+    plan = resolve(
+        config_from_dict(
+            small(wfs={"wavelengths_nm": WAVES, "modulation_spacing_lambda_over_d": 0.5})
+        )
     )
-    _, pyramid = build_optics(config)
+    _, pyramid = build_optics(plan)
     built = [int(p) for p in pyramid.n_modulation_points]
     assert built == [b.n_modulation_points for b in pyramid.bands]
-    assert modulation_points_per_band(config) == built
-    assert [b["modulation_points"] for b in derived_quantities(config)["bands"]] == built
+    assert list(plan.wfs.modulation_points()) == built  # what the stream checks read
+    assert [b["modulation_points"] for b in derived_quantities(plan)["bands"]] == built
     assert built == [
         b.n_modulation_points
         for b in band_modulations(WAVES, 2.0, 0.3, pyramid.geometry, spacing_lambda_over_d=0.5)

@@ -14,8 +14,8 @@ import pytest
 import yaml
 
 from soapy_pwfs import cli
+from soapy_pwfs.assembly import config_from_dict
 from soapy_pwfs.cache import DiskCache, atomic_writer, hash_inputs
-from soapy_pwfs.config.loader import config_from_dict
 from soapy_pwfs.loop import Simulation
 from tests.helpers import small
 
@@ -64,7 +64,7 @@ def test_the_loop_holds_at_magnitude_35(sections):
 
 
 def test_empty_frames_give_zero_slopes_but_a_dim_frame_does_not():
-    from soapy_pwfs.build import build
+    from soapy_pwfs.assembly.build import build
 
     comp = build(config_from_dict(small()))
     sensor = comp.sensor
@@ -73,8 +73,8 @@ def test_empty_frames_give_zero_slopes_but_a_dim_frame_does_not():
     one = np.zeros(shape)
     one[
         0,
-        sensor.pyramid.geometry.detector_start(1) + 5,
-        sensor.pyramid.geometry.detector_start(1) + 5,
+        sensor.optics.geometry.detector_start(1) + 5,
+        sensor.optics.geometry.detector_start(1) + 5,
     ] = 1
     assert np.any(sensor.slopes_from_frames(one) != 0)
 
@@ -198,7 +198,7 @@ def test_entry_stores_its_inputs(tmp_path):
 
 
 def test_a_damaged_cached_matrix_is_recomputed_by_the_build(tmp_path, caplog):
-    from soapy_pwfs.build import build
+    from soapy_pwfs.assembly.build import build
 
     cfg = config_from_dict(small())
     first = build(cfg, cache_dir=tmp_path)
@@ -304,7 +304,7 @@ def test_a_disk_too_full_for_the_run_folder_is_refused_before_set_up(tmp_path, m
 
 def test_the_run_folder_size_estimate_bounds_the_written_folder(tmp_path):
     """An upper bound, and not a loose one: the telemetry arrays are most of it."""
-    from soapy_pwfs.config import load_config
+    from soapy_pwfs.assembly import load_config
     from soapy_pwfs.outputs import RUN_FOLDER_FIXED_BYTES, run_folder_bytes
 
     cfg, out = _run_cfg(tmp_path, frames=60), tmp_path / "run"

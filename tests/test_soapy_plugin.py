@@ -23,10 +23,10 @@ except ImportError as exc:  # loud, not skipped: CI must run these against real 
 
 from soapy_pwfs import PolychromaticPyramid as OurPyramid
 from soapy_pwfs import soapy_plugin as sp
-from soapy_pwfs.control.schemes import make_scheme
 from soapy_pwfs.detectors.mkid import MKIDDetector
+from soapy_pwfs.families.pyramid import pyramid_sensor
+from soapy_pwfs.families.schemes import make_scheme
 from soapy_pwfs.optics.geometry import make_geometry
-from soapy_pwfs.sensor import PyramidSensor
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf" / "soapy" / "mkid_pwfs.yaml"
@@ -68,7 +68,7 @@ def test_register_resolves_type_from_a_plain_soapy_yaml(sim):
     assert sim.config.wfss[0].wavelengths_nm == [500, 1700]
     assert list(wfs.pyramid.wavelengths_nm) == [500, 1700]
     # combined scheme: two bands' slopes; Soapy sized its buffers from n_measurements
-    assert wfs.n_measurements == 2 * wfs.sensor.slopes.n_slopes
+    assert wfs.n_measurements == 2 * wfs.sensor.signals.n_slopes
     assert sim.config.sim.totalWfsData == wfs.n_measurements
 
 
@@ -89,7 +89,7 @@ def test_plugin_slopes_equal_our_own_pyramid_for_the_same_opd(sim):
     geometry = make_geometry(16, 2, 4)
     ours = OurPyramid([500, 1700], 2.0, 0.3, geometry, pupil=sim.mask[pad : pad + n, pad : pad + n])
     detector = MKIDDetector((geometry.detector_size_px,) * 2, [500, 1700], 1e-3, dead_time_us=0)
-    sensor = PyramidSensor(ours, detector, wfs.photons_per_band, make_scheme("combined", 0, 2))
+    sensor = pyramid_sensor(ours, detector, wfs.photons_per_band, make_scheme("combined", 0, 2))
     expected = sensor.slopes_from_frames(sensor.expected_frames(opd_nm[None]))[0]
 
     scale = np.abs(expected).max()
@@ -179,7 +179,7 @@ def test_schemes_set_the_measurement_vector(scheme, channels):
     s = small_sim(**{"WFS.0.scheme": scheme, "DM.0.nxActuators": 3})
     s.aoinit()
     wfs = s.wfss[0]
-    assert wfs.n_measurements == channels * wfs.sensor.slopes.n_slopes
+    assert wfs.n_measurements == channels * wfs.sensor.signals.n_slopes
     screen = _test_screen(s.config.sim.scrnSize) * 0.2
     slopes = wfs.frame(screen[None].copy(), iMatFrame=True)
     raw = wfs.sensor.slopes_from_frames(wfs.detector_frames)
@@ -256,8 +256,8 @@ def test_loadmodule_route_needs_soapys_typo_worked_around(tmp_path):
         assert type(wfs) is sp.PolychromaticPyramid
         # Soapy dropped the plug-in keys, the plug-in read them from the raw YAML
         assert "scheme" not in s.config.wfss[0].__dict__
-        assert wfs.sensor.scheme.name == "summed"
-        assert wfs.n_measurements == wfs.sensor.slopes.n_slopes
+        assert wfs.plan.scheme.name == "summed"
+        assert wfs.n_measurements == wfs.sensor.signals.n_slopes
     finally:
         sp.register()
 
@@ -274,7 +274,7 @@ def test_monochromatic_alias_senses_at_soapys_wavelength():
     wfs = s.wfss[0]
     assert isinstance(wfs, sp.Pyramid)
     assert list(wfs.pyramid.wavelengths_nm) == pytest.approx([1650.0])
-    assert wfs.n_measurements == wfs.sensor.slopes.n_slopes
+    assert wfs.n_measurements == wfs.sensor.signals.n_slopes
 
 
 def test_cli_runner_runs_a_soapy_config(capsys):

@@ -349,7 +349,7 @@ def test_a_sweep_point_skips_the_modal_telemetry_and_gets_the_same_loop(tmp_path
     residual is the same to the bit."""
     import numpy as np
 
-    from soapy_pwfs.config.loader import config_from_dict
+    from soapy_pwfs.assembly import config_from_dict
     from soapy_pwfs.loop import Simulation
 
     config = config_from_dict(

@@ -5,6 +5,13 @@ settings to components: validation, ``info``, the preflight checks, the build, t
 photon stream and the Soapy plug-in read the plan.
 """
 
-from soapy_pwfs.assembly.plan import Plan, load_config, load_plan, plan_from_dict, resolve
+from soapy_pwfs.assembly.plan import (
+    Plan,
+    config_from_dict,
+    load_config,
+    load_plan,
+    plan_from_dict,
+    resolve,
+)
 
-__all__ = ["Plan", "load_config", "load_plan", "plan_from_dict", "resolve"]
+__all__ = ["Plan", "config_from_dict", "load_config", "load_plan", "plan_from_dict", "resolve"]

@@ -18,18 +18,19 @@ from typing import Any
 import numpy as np
 
 from soapy_pwfs._version import __version__
-from soapy_pwfs.assembly.plan import Plan
+from soapy_pwfs.assembly.plan import Plan, resolve
 from soapy_pwfs.atmosphere import Atmosphere, Layer
-from soapy_pwfs.cache import DiskCache, WisdomFile, hash_inputs
+from soapy_pwfs.cache import DiskCache, WisdomFile, array_checksum, hash_inputs
 from soapy_pwfs.config.keys import config_key
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.reconstructor import ControlMatrix
 from soapy_pwfs.dm import ModalDM, make_kl_modes
 from soapy_pwfs.errors import ConfigError, ParameterError
 from soapy_pwfs.families.protocols import Detector, SensorOptics
+from soapy_pwfs.families.sensor import PolychromaticSensor, ProgressCallback
 from soapy_pwfs.optics.fft import FFTBackend
+from soapy_pwfs.optics.geometry import circular_pupil
 from soapy_pwfs.science import ScienceCamera
-from soapy_pwfs.sensor import PolychromaticSensor, ProgressCallback
 
 log = logging.getLogger(__name__)
 
@@ -201,12 +202,16 @@ def kl_prior_variance_nm2(config: SimulationConfig, dm: ModalDM) -> np.ndarray:
 def build_dm(config: SimulationConfig, pupil: np.ndarray, cache: DiskCache) -> ModalDM:
     """Modal DM on the KL basis (cached on disk)."""
     n_phase = pupil.shape[0]
+    obstruction = config.telescope.central_obstruction
+    # The basis is orthonormal on its pupil: a pupil other than the binary annulus
+    # (a grey edge, a sensor's own) enters the key by its bytes.
+    standard = np.array_equal(pupil, circular_pupil(n_phase, obstruction))
     kl_inputs = {
         "v": __version__,
         "n": config.dm.n_modes,
         "px": n_phase,
-        "obs": config.telescope.central_obstruction,
-        **({"edge": config.wfs.pupil_edge} if config.wfs.pupil_edge != "binary" else {}),
+        "obs": obstruction,
+        **({} if standard else {"pupil": array_checksum({"pupil": pupil})}),
     }
     kl_key = _hash(kl_inputs)
     cached = cache.load("kl", kl_key, shapes={"modes": (config.dm.n_modes, n_phase, n_phase)})
@@ -275,7 +280,7 @@ def build_science(config: SimulationConfig, pupil: np.ndarray) -> ScienceCamera:
 
 
 def build(
-    plan: Plan,
+    plan: Plan | SimulationConfig,
     progress: ProgressCallback | None = None,
     cache_dir: Path | None = None,
 ) -> Components:
@@ -283,13 +288,15 @@ def build(
 
     Parameters
     ----------
-    plan : Plan
-        From :func:`soapy_pwfs.assembly.resolve`.
+    plan : Plan or SimulationConfig
+        From :func:`soapy_pwfs.assembly.resolve` (a configuration is resolved here).
     progress : callable, optional
         ``progress(done, total)`` during calibration.
     cache_dir : pathlib.Path, optional
         Cache location; default :func:`default_cache_dir`.
     """
+    if not isinstance(plan, Plan):
+        plan = resolve(plan)
     config = plan.config
     timings: dict[str, float] = {}
     cache = DiskCache(cache_dir, config.numerics.cache)

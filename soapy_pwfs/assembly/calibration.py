@@ -2,7 +2,7 @@
 on-line optical-gain compensation (issue 13).
 
 The interaction matrix itself is measured by
-:meth:`soapy_pwfs.sensor.PolychromaticSensor.interaction_matrix` and inverted by
+:meth:`soapy_pwfs.families.sensor.PolychromaticSensor.interaction_matrix` and inverted by
 :mod:`soapy_pwfs.control.reconstructor`; this module assembles what a run needs on
 top of them before the first frame (the per-band pseudo-inverses once per simulation,
 shared by its per-band telemetry and its optical-gain compensation).

@@ -144,7 +144,7 @@ def sampling_warnings(
         )
     needed_pixel_m = r0_at_wavelength(r0_500, min(bands)) / MIN_R0_PER_PIXEL
     return [
-        f"wfs.oversampling: {listing} phase pixels (< {MIN_R0_PER_PIXEL:g}); {effect}. "
+        f"{wfs.sampling_key}: {listing} phase pixels (< {MIN_R0_PER_PIXEL:g}); {effect}. "
         + wfs.sampling_fix(needed_pixel_m)
     ]
 

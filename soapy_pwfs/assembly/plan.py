@@ -26,9 +26,8 @@ from soapy_pwfs.assembly.checks import (
     sampling_warnings,
 )
 from soapy_pwfs.assembly.flux import detected_photons_per_band, photons_per_band
+from soapy_pwfs.config import loader
 from soapy_pwfs.config.checks import band_widths_nm
-from soapy_pwfs.config.loader import config_from_dict
-from soapy_pwfs.config.loader import load_config as read_config
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.families import detector_member, wfs_member
 from soapy_pwfs.families.protocols import DetectorMember, WavefrontSensorMember
@@ -120,12 +119,18 @@ def resolve(config: SimulationConfig) -> Plan:
 
 def plan_from_dict(data: Mapping[str, Any] | None) -> Plan:
     """:func:`resolve` of :func:`~soapy_pwfs.config.loader.config_from_dict`."""
-    return resolve(config_from_dict(data))
+    return resolve(loader.config_from_dict(data))
+
+
+def config_from_dict(data: Mapping[str, Any] | None) -> SimulationConfig:
+    """The configuration of a nested mapping, checked completely (schema and
+    combinations): :func:`plan_from_dict` without the plan."""
+    return plan_from_dict(data).config
 
 
 def load_plan(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Plan:
     """Read a YAML configuration (dotted ``overrides`` applied) and resolve it."""
-    return resolve(read_config(path, overrides))
+    return resolve(loader.load_config(path, overrides))
 
 
 def load_config(path: str | Path, overrides: Mapping[str, Any] | None = None) -> SimulationConfig:

@@ -144,6 +144,8 @@ class WavefrontSensorMember(Protocol):
     type_name: ClassVar[str]
     #: Its settings: a frozen dataclass subclassing ``config.schema.WFSConfig``.
     Config: ClassVar[type]
+    #: The key that sets its phase sampling (named by the sampling warning).
+    sampling_key: ClassVar[str]
 
     @classmethod
     def from_config(cls, config: SimulationConfig) -> WavefrontSensorMember:

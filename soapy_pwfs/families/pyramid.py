@@ -20,7 +20,10 @@ from soapy_pwfs.config.keys import config_key
 from soapy_pwfs.config.registry import WAVEFRONT_SENSORS
 from soapy_pwfs.config.schema import SimulationConfig, WFSConfig, spec
 from soapy_pwfs.errors import ConfigError, ParameterError
+from soapy_pwfs.families.band_reductions import SeparateBands, SingleBand
 from soapy_pwfs.families.prism import band_pupil_offsets
+from soapy_pwfs.families.protocols import BandReduction, Detector
+from soapy_pwfs.families.sensor import PolychromaticSensor
 from soapy_pwfs.optics.bands import BandModulation, band_modulations
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.geometry import (
@@ -104,6 +107,7 @@ class PyramidWFSConfig(WFSConfig):
         choices=("separable", "shifted_mask", "direct"),
     )
 
+
 @WAVEFRONT_SENSORS.register("pyramid")
 class PyramidMember:
     """Pyramid settings of a configuration, their derived sampling, and what they build.
@@ -122,6 +126,7 @@ class PyramidMember:
     """
 
     Config: ClassVar[type] = PyramidWFSConfig
+    sampling_key: ClassVar[str] = "wfs.oversampling"
     type_name: ClassVar[str]
 
     def __init__(
@@ -219,8 +224,7 @@ class PyramidMember:
     def build_signals(self, optics: PolychromaticPyramid, alive_mask: np.ndarray) -> SlopeComputer:
         """Sx/Sy on the valid pixels (illuminated enough and alive in all four pupils)."""
         s = self.settings
-        valid = valid_pixel_map(optics.pupil, self.geometry, s.valid_threshold, alive_mask)
-        return SlopeComputer(self.geometry, valid, s.normalisation)
+        return slope_signals(optics, alive_mask, s.valid_threshold, s.normalisation)
 
     def substep_optics(
         self, optics: PolychromaticPyramid, n_substeps: int, kernels: str = "numba"
@@ -272,3 +276,54 @@ class PyramidMember:
         n_det = self.settings.detector_pupil_px
         needed = max(1, int(np.ceil(self.diameter_m / needed_pixel_m / n_det - 1e-9)))
         return f"Use wfs.oversampling >= {needed} for results of record."
+
+
+def slope_signals(
+    pyramid: PolychromaticPyramid,
+    alive_mask: np.ndarray,
+    valid_threshold: float = 0.5,
+    normalisation: str = "global",
+) -> SlopeComputer:
+    """Sx/Sy on the valid pixels: illuminated by at least ``valid_threshold`` of a pixel
+    and alive in all four pupil images."""
+    valid = valid_pixel_map(pyramid.pupil, pyramid.geometry, valid_threshold, alive_mask)
+    return SlopeComputer(pyramid.geometry, valid, normalisation)
+
+
+def pyramid_sensor(
+    pyramid: PolychromaticPyramid,
+    detector: Detector,
+    photons_per_band,
+    reduction: BandReduction | None = None,
+    normalisation: str = "global",
+    valid_threshold: float = 0.5,
+    photon_noise: bool = True,
+    band_groups: np.ndarray | None = None,
+) -> PolychromaticSensor:
+    """A pyramid sensor from plain parts, without a configuration (users, tests, examples).
+
+    Parameters
+    ----------
+    pyramid : PolychromaticPyramid
+        The optics.
+    detector : Detector
+        MKIDDetector, CCDDetector or any detector of the protocol.
+    photons_per_band : array_like
+        Mean photons per frame entering the pupil in each band.
+    reduction : BandReduction or Scheme, optional
+        How the bands reach the slopes (a scheme stands for its band reduction);
+        default one band alone, or every band's slopes side by side.
+    normalisation : {"global", "local"}
+    valid_threshold : float
+        Illuminated fraction of a valid detector pixel.
+    photon_noise : bool
+    band_groups : numpy.ndarray, optional
+        Measured bin of each band (see :class:`PolychromaticSensor`).
+    """
+    if reduction is None:
+        reduction = SingleBand(0) if pyramid.n_bands == 1 else SeparateBands()
+    reduction = getattr(reduction, "reduction", reduction)  # a Scheme: its band reduction
+    signals = slope_signals(pyramid, detector.alive_mask, valid_threshold, normalisation)
+    return PolychromaticSensor(
+        pyramid, signals, detector, photons_per_band, reduction, photon_noise, band_groups
+    )

@@ -100,7 +100,7 @@ def run_loop(
                     last_frames = measurement.frames
                     empty += not np.any(measurement.frames)  # zero slopes: command held
                     estimate = reconstruction.estimate(measurement.slopes, integrator.commands)
-                    telemetry.record(measured, estimate, measurement.slopes, side)
+                    telemetry.record(measured, estimate, measurement.slopes, side.submit_telemetry)
                     schedule.add(measurement.due_substep, integrator.step(estimate))
                     measured += 1
                 commands = None if last else schedule.due(j + 1)

@@ -8,15 +8,12 @@ block instead of one per frame, its largest cost.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Callable
 
 import numpy as np
 
 from soapy_pwfs.assembly.build import Components
 from soapy_pwfs.loop.reconstruction import Reconstruction
-
-if TYPE_CHECKING:
-    from soapy_pwfs.loop.side_work import SideWork
 
 #: Frames whose residuals are projected on the modes together, for the true-mode
 #: telemetry. Above 1, the matrix-matrix product rounds in another order than
@@ -62,8 +59,11 @@ class ModalTelemetry:
             else None
         )
 
-    def record(self, k: int, estimate: np.ndarray, slopes: np.ndarray, side: SideWork) -> None:
-        """Keep frame ``k``'s estimates (the band reconstructions on a side thread)."""
+    def record(
+        self, k: int, estimate: np.ndarray, slopes: np.ndarray, submit: Callable[..., None]
+    ) -> None:
+        """Keep frame ``k``'s estimates; ``submit(func, *args)`` runs the band
+        reconstructions on a side thread."""
         if self.gains is not None:
             self.gains[k] = self.compensation.gains
         if self.keep_modes:
@@ -73,7 +73,7 @@ class ModalTelemetry:
                 # the compensation's band estimates are the same products, made already
                 self.band_measured[k] = self.reconstruction.band_modes
             else:
-                side.submit_telemetry(self._record_bands, k, slopes)
+                submit(self._record_bands, k, slopes)
 
     def _record_bands(self, k: int, slopes: np.ndarray) -> None:
         for b, (rows, matrix) in enumerate(self.band_matrices):

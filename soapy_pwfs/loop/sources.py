@@ -16,7 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from soapy_pwfs.atmosphere import Atmosphere
-from soapy_pwfs.sensor import PolychromaticSensor
+from soapy_pwfs.families.sensor import PolychromaticSensor
 
 
 @dataclass(frozen=True)

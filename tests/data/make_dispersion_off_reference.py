@@ -59,7 +59,7 @@ def reference_arrays() -> dict[str, np.ndarray]:
 
 
 def _reference_arrays() -> dict[str, np.ndarray]:
-    from soapy_pwfs.config import config_from_dict
+    from soapy_pwfs.assembly import config_from_dict
     from soapy_pwfs.loop import Simulation
     from soapy_pwfs.optics.fft import FFTBackend
     from soapy_pwfs.optics.geometry import make_geometry

@@ -1,0 +1,166 @@
+"""Running a Soapy configuration with the plug-in, and Soapy's conditioning in our terms."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import soapy
+
+from soapy_pwfs.errors import ParameterError
+from soapy_pwfs.soapy_plugin.keys import SoapyPluginError
+from soapy_pwfs.soapy_plugin.registration import register
+
+
+@dataclass(frozen=True)
+class SoapyRunResult:
+    """What :func:`run_soapy` measured.
+
+    Attributes
+    ----------
+    long_strehl : numpy.ndarray
+        Final long-exposure Strehl of each science camera.
+    inst_strehl : numpy.ndarray
+        (camera, frame) instantaneous Strehl.
+    frames : int
+    seconds_per_frame : float
+        Loop wall time / frames (excludes set-up and the interaction matrix).
+    setup_s : float
+        aoinit + interaction and control matrices, s.
+    wfs_types : tuple of str
+    """
+
+    long_strehl: np.ndarray
+    inst_strehl: np.ndarray
+    frames: int
+    seconds_per_frame: float
+    setup_s: float
+    wfs_types: tuple[str, ...]
+
+
+def apply_overrides(config_dict: dict, overrides: Mapping[str, Any]) -> dict:
+    """Set ``{"WFS.0.scheme": "summed", "nIters": 100}`` style keys in a raw Soapy config.
+
+    Dotted paths walk the YAML mapping (a numeric part indexes Soapy's ``0:`` entries).
+    A path whose parent section does not exist is an error naming it.
+    """
+    out = dict(config_dict)
+    for path, value in overrides.items():
+        parts = str(path).split(".")
+        node = out
+        for i, part in enumerate(parts[:-1]):
+            key: Any = int(part) if part.isdigit() and int(part) in node else part
+            if key not in node or not isinstance(node[key], Mapping):
+                raise SoapyPluginError(
+                    ".".join(parts[: i + 1]), f"no such section in the Soapy config ({path})"
+                )
+            node[key] = dict(node[key])
+            node = node[key]
+        node[parts[-1]] = value
+    return out
+
+
+def load_sim(
+    config_file: str,
+    overrides: Mapping[str, Any] | None = None,
+    verbosity: int | None = None,
+):
+    """Register the plug-in and build a ``soapy.Sim`` from a plain Soapy YAML file.
+
+    Parameters
+    ----------
+    config_file : str
+        Soapy YAML (or Python) configuration.
+    overrides : mapping, optional
+        Dotted keys to change before Soapy parses the file (see :func:`apply_overrides`).
+    verbosity : int, optional
+        Soapy's logging level (0 silent).
+    """
+    import os
+    import tempfile
+
+    import yaml
+
+    register()
+    path = str(config_file)
+    if overrides:
+        if not path.endswith((".yaml", ".yml")):
+            raise SoapyPluginError(path, "overrides need a YAML Soapy config")
+        with open(path) as handle:
+            raw = yaml.safe_load(handle)
+        raw = apply_overrides(raw, overrides)
+        fd, tmp = tempfile.mkstemp(suffix=".yaml", prefix="soapy_pwfs_")
+        try:
+            with os.fdopen(fd, "w") as handle:
+                yaml.safe_dump(raw, handle)
+            sim = soapy.Sim(tmp)
+        finally:
+            os.unlink(tmp)
+    else:
+        sim = soapy.Sim(path)
+    if verbosity is not None:
+        sim.config.sim.verbosity = int(verbosity)
+    return sim
+
+
+def run_soapy(
+    config_file: str,
+    overrides: Mapping[str, Any] | None = None,
+    verbosity: int | None = None,
+) -> tuple[Any, SoapyRunResult]:
+    """Run a Soapy configuration with the plug-in registered: aoinit, iMat, loop.
+
+    Returns the ``soapy.Sim`` and a :class:`SoapyRunResult`.
+    """
+    import time
+
+    sim = load_sim(config_file, overrides, verbosity)
+    t0 = time.perf_counter()
+    sim.aoinit()
+    sim.makeIMat(forceNew=True)
+    setup = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sim.aoloop()
+    loop_s = time.perf_counter() - t0
+    n = int(sim.config.sim.nIters)
+    types = tuple(str(w.type) for w in sim.config.wfss)
+    long_strehl = np.array([sim.longStrehl[i][-1] for i in range(sim.config.sim.nSci)])
+    return sim, SoapyRunResult(
+        long_strehl, np.asarray(sim.instStrehl), n, loop_s / max(n, 1), setup, types
+    )
+
+
+def removed_by_conditioning(interaction: np.ndarray, rcond: float) -> tuple[int, tuple[int, ...]]:
+    """What ``numpy.linalg.pinv(interaction, rcond)`` (Soapy's MVM) throws away.
+
+    Parameters
+    ----------
+    interaction : numpy.ndarray
+        Soapy's (n_modes, n_slopes) interaction matrix (``sim.recon.interaction_matrix``).
+    rcond : float
+        Soapy's ``svdConditioning``.
+
+    Returns
+    -------
+    n_removed : int
+        Singular values below ``rcond * s_max`` (zeroed).
+    modes : tuple of int
+        DM modes (0 = first) with more than half their weight in the removed subspace.
+    """
+    u, s, _vt = np.linalg.svd(np.asarray(interaction, dtype=float), full_matrices=False)
+    removed = s <= rcond * s[0]
+    weight = np.sum(u[:, removed] ** 2, axis=1)  # per DM mode (row of Soapy's iMat)
+    return int(removed.sum()), tuple(int(i) for i in np.flatnonzero(weight > 0.5))
+
+
+def conditioning_for_count(interaction: np.ndarray, n_zeroed: int) -> float:
+    """Soapy ``svdConditioning`` that zeroes exactly the ``n_zeroed`` smallest singular values."""
+    s = np.linalg.svd(np.asarray(interaction, dtype=float), compute_uv=False)
+    if not 0 <= n_zeroed < len(s):
+        raise ParameterError("n_zeroed", f"must be in [0, {len(s) - 1}] (got {n_zeroed})")
+    if n_zeroed == 0:
+        return 0.0
+    cut = len(s) - n_zeroed  # s[cut] is the largest zeroed value, s[cut-1] the smallest kept
+    return float(np.sqrt(s[cut] * s[cut - 1]) / s[0])

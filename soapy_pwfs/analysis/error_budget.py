@@ -100,17 +100,13 @@ def servo_variance_nm2(
     ``noise_density`` (nm^2/Hz, one-sided) is the white part to remove first (POL
     spectra); None for spectra of the turbulence itself.
     """
-    g = np.broadcast_to(np.asarray(effective_gains, dtype=float), spectra.dc_psd.shape)
+    g = np.broadcast_to(np.asarray(effective_gains, dtype=float), spectra.low_power.shape)
     zi = np.exp(-2j * np.pi * spectra.freqs_hz / spectra.frame_rate_hz)
     s = spectra.difference_psd
-    dc = spectra.dc_psd
     if noise_density is not None:
         s = s - noise_density[:, None] * spectra.white_response
-        dc = dc - noise_density
-    w = servo_weights(zi, g[:, None], delay_frames, leak)
+    w = servo_weights(zi, g[:, None], delay_frames, leak, spectra.leak)
     out = np.einsum("mk,k,mk->m", w, spectra.weights_hz, s)
-    if leak:
-        out += (leak / (leak + g)) ** 2 * spectra.weights_hz[0] * dc
     return out
 
 
@@ -262,12 +258,12 @@ def error_budget(
     white_density = 2.0 * white / frame_rate_hz
 
     if servo_from == "turbulence":
-        spectra = modal_spectra(r[frames] + commands[frames], frame_rate_hz, segment_frames)
+        spectra = modal_spectra(r[frames] + commands[frames], frame_rate_hz, segment_frames, leak)
         servo2_modes = servo_variance_nm2(spectra, effective, delay_frames, leak)
         methods["servo"] = "|E|^2 x prewhitened PSD of the in-band turbulence r + a"
     else:
         pol = pseudo_open_loop(m[frames], commands[frames], og)
-        spectra = modal_spectra(pol, frame_rate_hz, segment_frames)
+        spectra = modal_spectra(pol, frame_rate_hz, segment_frames, leak)
         servo2_modes = servo_variance_nm2(
             spectra, effective, delay_frames, leak, white_density / og**2
         )

@@ -143,16 +143,24 @@ def noise_density(
     return model.copy() if floor == "model" else np.maximum(model, plateau)
 
 
-def servo_weights(zi: np.ndarray, gains: np.ndarray, delay_frames: int, leak: float):
-    """``|E|^2 / |1 - z^-1|^2`` (..., n_f) for gains (..., 1); at f = 0 its limit 1/G^2
-    without leak, 0 with leak (that bin is then taken from the direct PSD)."""
-    numerator = np.abs(1.0 - (1.0 - leak) * zi) ** 2
+def servo_weights(
+    zi: np.ndarray, gains: np.ndarray, delay_frames: int, leak: float, spectra_leak: float
+) -> np.ndarray:
+    """Weights (..., n_f) of prewhitened spectra giving ``|E|^2 S``, for gains (..., 1).
+
+    ``|1 - (1 - leak) z^-1|^2 / (|1 - (1 - spectra_leak) z^-1|^2 |P|^2)``: ``1 / |P|^2``
+    when the spectra were prewhitened with the loop's own leak (finite everywhere).
+    """
     poles = np.abs(1.0 - (1.0 - leak) * zi + gains * zi**delay_frames) ** 2
-    diff = np.abs(1.0 - zi) ** 2
-    out = np.empty(np.broadcast_shapes(gains.shape, zi.shape))
-    out[..., 1:] = numerator[1:] / (diff[1:] * poles[..., 1:])
-    out[..., 0] = (1.0 / gains[..., 0] ** 2) if leak == 0.0 else 0.0
-    return out
+    if spectra_leak == leak:
+        return 1.0 / poles
+    if spectra_leak == 0.0:
+        raise ValueError(
+            f"spectra prewhitened by first differences cannot give a leaky loop's "
+            f"rejection at f = 0: compute them with leak={leak}"
+        )
+    numerator = np.abs(1.0 - (1.0 - leak) * zi) ** 2
+    return numerator / (np.abs(1.0 - (1.0 - spectra_leak) * zi) ** 2 * poles)
 
 
 class _Cost:
@@ -170,29 +178,22 @@ class _Cost:
         self.weights = spectra.weights_hz
         # turbulence part of the differenced spectra (can be < 0 bin by bin: statistics)
         self.turbulence = spectra.difference_psd - density[:, None] * spectra.white_response
-        self.dc_turbulence = spectra.weights_hz[0] * (spectra.dc_psd - density)
         self.noise_variance = density * 0.5 * spectra.frame_rate_hz  # POL units, nm^2
         self.delay, self.leak = int(delay_frames), float(leak)
+        self.spectra_leak = spectra.leak
         self.noise_table = noise_table
-
-    def _dc_rejection(self, gains: np.ndarray) -> np.ndarray:
-        return (self.leak / (self.leak + gains)) ** 2
 
     def grid(self, gains: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(servo, noise) (n_gains, modes) on a common gain grid."""
-        w = servo_weights(self.zi, gains[:, None], self.delay, self.leak) * self.weights
-        servo = w @ self.turbulence.T
-        if self.leak:
-            servo += np.outer(self._dc_rejection(gains), self.dc_turbulence)
+        w = servo_weights(self.zi, gains[:, None], self.delay, self.leak, self.spectra_leak)
+        servo = (w * self.weights) @ self.turbulence.T
         noise = np.outer(self.noise_table(gains), self.noise_variance)
         return servo, noise
 
     def at(self, gains: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(servo, noise) (modes,) at one gain per mode."""
-        w = servo_weights(self.zi, gains[:, None], self.delay, self.leak)
+        w = servo_weights(self.zi, gains[:, None], self.delay, self.leak, self.spectra_leak)
         servo = np.einsum("mk,k,mk->m", w, self.weights, self.turbulence)
-        if self.leak:
-            servo += self._dc_rejection(gains) * self.dc_turbulence
         return servo, self.noise_table(gains) * self.noise_variance
 
     def total(self, gains: np.ndarray) -> np.ndarray:
@@ -471,7 +472,8 @@ class ModalGainOptimizer:
         """Optimise the gains on the current window (the frame ``k`` just observed)."""
         measured, commands = self.window()
         pol = pseudo_open_loop(measured, commands, self.optical_gains)
-        spectra = modal_spectra(pol, 1.0, self.segment_frames).pooled(self.mode_pooling)
+        spectra = modal_spectra(pol, 1.0, self.segment_frames, self.leak)
+        spectra = spectra.pooled(self.mode_pooling)
         solution = optimal_gains(
             spectra,
             delay_frames=self.delay_frames,

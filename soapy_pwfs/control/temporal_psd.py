@@ -13,12 +13,14 @@ sequence.
 Prewhitening. A pseudo-open-loop (POL) modal sequence is turbulence: its spectrum falls
 by decades from 0 to a few tens of Hz, and the Hann window's leakage would carry that
 low-frequency power into bins where the loop's rejection is no longer small. The
-spectra the optimiser uses are therefore estimated on **first differences**
-``x_k - x_(k-1)`` (flat, no leakage problem); the loop's weights are divided by
-``|1 - z^-1|^2`` instead (:class:`ModalSpectra`). For white noise of one-sided density
-``s`` the expected Welch estimate of the differences is exactly ``s Q_k``,
-``Q_k = 2 - 2 rho cos(2 pi f_k / f_s)``, ``rho`` the window's lag-1 autocorrelation
-(``white_response``); that is what the noise floor is measured against.
+spectra the optimiser uses are therefore estimated on the prewhitened sequence
+``y_k = x_k - c x_(k-1)``, ``c = 1 - leak`` (first differences for a pure integrator):
+the numerator of the loop's rejection ``E = (1 - c z^-1) / P``, so the servo weight on
+the prewhitened spectrum is ``1 / |P|^2``, finite and smooth at every frequency, f = 0
+included (:class:`ModalSpectra`). For white noise of one-sided density ``s`` the
+expected Welch estimate of ``y`` is exactly ``s Q_k``,
+``Q_k = 1 + c^2 - 2 c rho cos(2 pi f_k / f_s)``, ``rho`` the window's lag-1
+autocorrelation (``white_response``); that is what the noise floor is measured against.
 """
 
 from __future__ import annotations
@@ -93,12 +95,21 @@ def welch_psd(
     return freqs, (psd[0] if one else psd)
 
 
-def white_difference_response(segment: int, freqs_hz: np.ndarray, frame_rate_hz: float):
-    """``Q_k``: expected Welch PSD of the first differences of a white sequence of unit
+def white_prewhitened_response(
+    segment: int, freqs_hz: np.ndarray, frame_rate_hz: float, coefficient: float = 1.0
+) -> np.ndarray:
+    """``Q_k``: expected Welch PSD of ``x_k - c x_(k-1)`` for a white ``x`` of unit
     one-sided density, through this window (exact)."""
     w = signal.get_window(WINDOW, segment)
     rho = float(np.dot(w[:-1], w[1:]) / np.dot(w, w))
-    return 2.0 - 2.0 * rho * np.cos(2.0 * np.pi * np.asarray(freqs_hz) / frame_rate_hz)
+    c = float(coefficient)
+    return 1.0 + c * c - 2.0 * c * rho * np.cos(2.0 * np.pi * np.asarray(freqs_hz) / frame_rate_hz)
+
+
+def prewhitening_filter(freqs_hz: np.ndarray, frame_rate_hz: float, coefficient: float = 1.0):
+    """``|1 - c z^-1|^2`` at each frequency."""
+    c = float(coefficient)
+    return 1.0 + c * c - 2.0 * c * np.cos(2.0 * np.pi * np.asarray(freqs_hz) / frame_rate_hz)
 
 
 @dataclass(frozen=True)
@@ -112,39 +123,44 @@ class ModalSpectra:
     weights_hz : numpy.ndarray
         (n_f,) quadrature weights, Hz (sum ``f_s / 2``).
     difference_psd : numpy.ndarray
-        (modes, n_f) smooth one-sided PSD of the first differences, nm^2/Hz.
-    dc_psd : numpy.ndarray
-        (modes,) direct (not differenced) PSD at f = 0, nm^2/Hz: the only part a leaky
-        integrator needs that the differences cannot give.
+        (modes, n_f) smooth one-sided PSD of the prewhitened sequences
+        ``x_k - c x_(k-1)``, nm^2/Hz.
+    low_power : numpy.ndarray
+        (modes,) power below half the first bin, nm^2: the sequences' mean square less
+        what the bins k >= 1 hold (>= 0). A leaky integrator leaves ``E(0) != 0`` of it,
+        which the differences cannot show (at f = 0 they hold nothing).
     white_response : numpy.ndarray
-        (n_f,) ``Q_k`` (:func:`white_difference_response`).
+        (n_f,) ``Q_k`` (:func:`white_prewhitened_response`).
     frame_rate_hz : float
     segment_frames : int
         The Welch segment used.
     n_frames : int
         Frames of the sequences.
+    leak : float
+        The prewhitening is ``1 - (1 - leak) z^-1`` (match the loop's leak).
     """
 
     freqs_hz: np.ndarray
     weights_hz: np.ndarray
     difference_psd: np.ndarray
-    dc_psd: np.ndarray
+    low_power: np.ndarray
     white_response: np.ndarray
     frame_rate_hz: float
     segment_frames: int
     n_frames: int
+    leak: float = 0.0
 
     @property
     def difference_filter(self) -> np.ndarray:
-        """``|1 - z^-1|^2`` at each bin."""
-        return 2.0 - 2.0 * np.cos(2.0 * np.pi * self.freqs_hz / self.frame_rate_hz)
+        """``|1 - c z^-1|^2`` at each bin (``c = 1 - leak``)."""
+        return prewhitening_filter(self.freqs_hz, self.frame_rate_hz, 1.0 - self.leak)
 
     def psd(self) -> np.ndarray:
-        """(modes, n_f) the sequences' own PSD, nm^2/Hz: differences / ``|1 - z^-1|^2``,
-        the direct estimate at f = 0."""
+        """(modes, n_f) the sequences' own PSD, nm^2/Hz: prewhitened / ``|1 - c z^-1|^2``;
+        at f = 0 the power below half the first bin over that half bin."""
         out = np.empty_like(self.difference_psd)
         out[:, 1:] = self.difference_psd[:, 1:] / self.difference_filter[1:]
-        out[:, 0] = self.dc_psd
+        out[:, 0] = self.low_power / self.weights_hz[0]
         return out
 
     def plateau(self, from_fraction: float = DEFAULT_PLATEAU_FROM) -> np.ndarray:
@@ -162,12 +178,14 @@ class ModalSpectra:
         return replace(
             self,
             difference_psd=_running_mean(self.difference_psd, neighbours),
-            dc_psd=_running_mean(self.dc_psd[:, None], neighbours)[:, 0],
+            low_power=_running_mean(self.low_power[:, None], neighbours)[:, 0],
         )
 
     def select(self, modes: np.ndarray | slice) -> ModalSpectra:
         """The spectra of some modes."""
-        return replace(self, difference_psd=self.difference_psd[modes], dc_psd=self.dc_psd[modes])
+        return replace(
+            self, difference_psd=self.difference_psd[modes], low_power=self.low_power[modes]
+        )
 
 
 def _running_mean(values: np.ndarray, half_width: int) -> np.ndarray:
@@ -179,27 +197,33 @@ def _running_mean(values: np.ndarray, half_width: int) -> np.ndarray:
 
 
 def modal_spectra(
-    sequences: np.ndarray, frame_rate_hz: float, segment_frames: int = DEFAULT_SEGMENT_FRAMES
+    sequences: np.ndarray,
+    frame_rate_hz: float,
+    segment_frames: int = DEFAULT_SEGMENT_FRAMES,
+    leak: float = 0.0,
 ) -> ModalSpectra:
     """Prewhitened spectra of (frames, modes) sequences (nm), e.g. pseudo-open-loop modes.
 
-    The differences have one sample fewer than the sequences; the direct f = 0 bin uses
-    the same segment.
+    ``leak``: the loop's (prewhitening ``1 - (1 - leak) z^-1``). The prewhitened
+    sequences have one sample fewer. The power below half the first bin is the mean
+    square (about zero: a static offset is slow power too) less the bins above.
     """
     x = np.asarray(sequences, dtype=float)
     if x.ndim == 1:
         x = x[:, None]
+    c = 1.0 - float(leak)
     n = segment_length(x.shape[0] - 1, segment_frames)
-    freqs, diff_psd = welch_psd(np.diff(x, axis=0), frame_rate_hz, n)
-    # the direct DC bin: mean-weighted windowed power near f = 0
-    _, direct = welch_psd(x, frame_rate_hz, n)
+    freqs, prewhitened = welch_psd(x[1:] - c * x[:-1], frame_rate_hz, n)
+    weights = quadrature_weights(n, frame_rate_hz)
+    above = (prewhitened[:, 1:] / prewhitening_filter(freqs[1:], frame_rate_hz, c)) @ weights[1:]
     return ModalSpectra(
         freqs_hz=freqs,
-        weights_hz=quadrature_weights(n, frame_rate_hz),
-        difference_psd=diff_psd,
-        dc_psd=direct[:, 0].copy(),
-        white_response=white_difference_response(n, freqs, frame_rate_hz),
+        weights_hz=weights,
+        difference_psd=prewhitened,
+        low_power=np.maximum(np.mean(x * x, axis=0) - above, 0.0),
+        white_response=white_prewhitened_response(n, freqs, frame_rate_hz, c),
         frame_rate_hz=float(frame_rate_hz),
         segment_frames=n,
         n_frames=x.shape[0],
+        leak=float(leak),
     )

@@ -19,6 +19,7 @@ from soapy_pwfs.analysis.og_estimator import BandOpticalGainEstimator
 from soapy_pwfs.atmosphere import Atmosphere
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.integrator import Integrator
+from soapy_pwfs.control.modal_gains import ModalGainOptimizer
 from soapy_pwfs.control.reconstructor import svd_control_matrix
 from soapy_pwfs.control.reconstructors import SVDReconstructor
 from soapy_pwfs.detectors.ccd import CCDDetector
@@ -79,6 +80,12 @@ FEEDS = [
     ("control.delay_frames", Integrator, "delay_frames", _identity),
     ("control.leak", Integrator, "leak", _identity),
     ("control.gain", Integrator, "gain", _identity),
+    ("control.gain", ModalGainOptimizer, "bootstrap_gain", _identity),
+    ("control.delay_frames", ModalGainOptimizer, "delay_frames", _identity),
+    ("control.leak", ModalGainOptimizer, "leak", _identity),
+    ("control.gain_bootstrap_frames", ModalGainOptimizer, "bootstrap_frames", _identity),
+    ("control.gain_update_frames", ModalGainOptimizer, "update_frames", _identity),
+    ("control.gain_modulus_margin", ModalGainOptimizer, "modulus_margin", _identity),
     ("control.svd_truncate_count", svd_control_matrix, "truncate_count", _identity),
     ("control.svd_rcond", svd_control_matrix, "rcond", _identity),
     ("control.svd_truncate_count", SVDReconstructor, "truncate_count", _identity),

@@ -28,12 +28,12 @@ def _with_new_control_key(config, value, since: int | None = 2):
     meta = {"since": since} if since else {}
     extended = dataclasses.make_dataclass(
         "ControlConfigNext",
-        [("modal_gains", str, spec("fixed", "A key added later.", **meta))],
+        [("key_of_a_later_schema", str, spec("fixed", "A key added later.", **meta))],
         bases=(ControlConfig,),
         frozen=True,
     )
     old = {f.name: getattr(config.control, f.name) for f in dataclasses.fields(ControlConfig)}
-    return dataclasses.replace(config, control=extended(**old, modal_gains=value))
+    return dataclasses.replace(config, control=extended(**old, key_of_a_later_schema=value))
 
 
 def test_every_stored_run_keeps_its_fingerprint():

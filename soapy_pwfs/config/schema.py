@@ -281,6 +281,38 @@ class ControlConfig:
     optical_gain_mode_pooling: int = spec(
         5, "Neighbouring KL modes on each side pooled by the optical-gain estimate.", "", ge=0
     )
+    modal_gains: str = spec(
+        "fixed",
+        "Integrator gains: fixed (control.gain for every mode) or optimized (per mode, "
+        "minimising the residual variance from pseudo-open-loop telemetry; control.gain "
+        "during the bootstrap).",
+        "",
+        choices=("fixed", "optimized"),
+        since=2,
+    )
+    gain_bootstrap_frames: int = spec(
+        200,
+        "optimized gains: frames at control.gain before the first update.",
+        "frames",
+        ge=64,
+        since=2,
+    )
+    gain_update_frames: int = spec(
+        400,
+        "optimized gains: frames between updates (each reads the last this many frames).",
+        "frames",
+        ge=32,
+        since=2,
+    )
+    gain_modulus_margin: float = spec(
+        0.5,
+        "optimized gains: smallest distance of the Nyquist locus to -1 every mode keeps "
+        "(0.5: disturbance amplification <= 2, gain margin >= 2, phase margin >= 29 deg).",
+        "",
+        gt=0,
+        lt=1,
+        since=2,
+    )
 
 
 @dataclass(frozen=True)

@@ -460,6 +460,17 @@ def summarise(cases: list[dict]) -> dict:
             }
             for c in scaling
         ]
+    updates = [c for c in cases if c.get("case") == "modal_gain_update" and "error" not in c]
+    if updates:
+        summary["modal_gain_update"] = [
+            {
+                "modes": c["n_modes"],
+                "window_frames": c["window_frames"],
+                "update_ms": round(c["update_ms"], 1),
+                "fraction_of_covered_frames": round(c["fraction_of_covered_frames"], 4),
+            }
+            for c in updates
+        ]
     for c in cases:
         if c.get("case") == "loop" and "error" not in c:
             name = c.get("label") or "+".join(f"{w:g}" for w in c["bands_nm"])
@@ -473,6 +484,54 @@ def summarise(cases: list[dict]) -> dict:
                 "strehl": round(c["long_exposure_strehl"], 3),
             }
     return summary
+
+
+#: (modes, window frames) of the modal gain optimiser's update cost (issue 19).
+GAIN_UPDATE_CASES = ((500, 500), (500, 1000), (2000, 500), (2000, 1000))
+#: Loop frame at 160 phase px that the update's cost is compared with (issue 19).
+NOMINAL_FRAME_S = 0.050
+
+
+def optimizer_update_cost(
+    n_modes: int = 500, window_frames: int = 500, repeats: int = 5, seed: int = 0
+) -> dict:
+    """Cost of one :class:`~soapy_pwfs.control.modal_gains.ModalGainOptimizer` update.
+
+    The optimiser is fed ``window_frames`` frames of synthetic telemetry (turbulence-
+    like POL plus white noise, one update due at the last), then its update is timed
+    (minimum and median of ``repeats``; the per-frame ``observe`` too). The update
+    covers ``window_frames`` loop frames: ``fraction_of_covered_frames`` is its cost over
+    theirs at ``NOMINAL_FRAME_S`` (issue 19 asks <= 0.05) and ``over_observe_frames``
+    the same against the measured cost of observing them (a reference from this
+    process, free of the machine's load).
+    """
+    from soapy_pwfs.control.modal_gains import ModalGainOptimizer
+    from soapy_pwfs.control.synthetic_loop import ar1_sequences
+
+    rng = np.random.default_rng(seed)
+    pol = ar1_sequences(rng, window_frames, n_modes, 0.99, np.linspace(3.0, 0.3, n_modes))
+    commands = pol - 0.2 * rng.standard_normal(pol.shape)
+    measured = pol - commands
+    optimizer = ModalGainOptimizer(
+        n_modes, bootstrap_frames=window_frames, update_frames=window_frames, settle_frames=0
+    )
+    t0 = time.perf_counter()
+    for k in range(window_frames - 1):
+        optimizer.observe(k, measured[k], commands[k])
+    observe_s = (time.perf_counter() - t0) / (window_frames - 1)
+    optimizer.observe(window_frames - 1, measured[-1], commands[-1])
+    times = repeat_ms(lambda: optimizer.update(window_frames - 1), repeats)
+    best_s = min(times) / 1e3
+    return {
+        "case": "modal_gain_update",
+        "n_modes": n_modes,
+        "window_frames": window_frames,
+        "update_ms": min(times),
+        "update_ms_median": float(np.median(times)),
+        "observe_us_per_frame": 1e6 * observe_s,
+        "fraction_of_covered_frames": best_s / (window_frames * NOMINAL_FRAME_S),
+        "over_observe_frames": best_s / (window_frames * observe_s),
+    }
 
 
 def run_benchmarks(
@@ -572,6 +631,13 @@ def run_benchmarks(
                     report,
                 )
             )
+    for n_modes, window in GAIN_UPDATE_CASES[:1] if quick else GAIN_UPDATE_CASES:
+        report(f"modal gain update: {n_modes} modes, {window}-frame window")
+        cases.append(
+            _subprocess_case(
+                "optimizer_update_cost", {"n_modes": n_modes, "window_frames": window}, report
+            )
+        )
     if peers:
         cases += _peer_cases(report, "80" if quick else "80 160")
     result = {

@@ -120,3 +120,12 @@ def test_the_summary_reports_loop_overhead_and_oopao_at_160_px():
     # both OOPAO bands at 160 px (2 x 200 ms) against our two-band frame (30 ms)
     assert summary["speedup_vs_oopao_both_bands_160px"] == round(400.0 / 30.0, 2)
     assert summary["closed_loop_combined_160px"]["loop_over_wfs_frame"] == 1.2
+
+
+def test_the_modal_gain_update_case_reports_its_share_of_the_frames_it_covers():
+    case = bench.optimizer_update_cost(n_modes=40, window_frames=128, repeats=1)
+    assert case["fraction_of_covered_frames"] == (
+        case["update_ms"] / 1e3 / (128 * bench.NOMINAL_FRAME_S)
+    )
+    summary = bench.summarise([case])["modal_gain_update"]
+    assert summary[0]["modes"] == 40 and summary[0]["window_frames"] == 128

@@ -35,6 +35,7 @@ gain margin >= 2, phase margin >= 29 deg) is the default: at ``d = 1`` it allows
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -178,13 +179,14 @@ def modulus_margin(
     return np.where(stable, margin, 0.0)
 
 
+@functools.lru_cache(maxsize=64)
 def gain_limit(
     modulus_margin_min: float = DEFAULT_MODULUS_MARGIN, delay_frames: int = 1, leak: float = 0.0
 ) -> float:
     """Largest effective gain whose loop keeps ``min |1 + L| >= modulus_margin_min``.
 
     A scan from 0 finds the first gain below the margin, a bisection refines it (the
-    margin need not be monotonic beyond it).
+    margin need not be monotonic beyond it). Cached: a loop asks at every update.
     """
     if not 0.0 < modulus_margin_min < 1.0:
         raise ValueError(f"modulus margin must be in (0, 1) (got {modulus_margin_min})")

@@ -86,6 +86,7 @@ FEEDS = [
     ("control.gain_bootstrap_frames", ModalGainOptimizer, "bootstrap_frames", _identity),
     ("control.gain_update_frames", ModalGainOptimizer, "update_frames", _identity),
     ("control.gain_modulus_margin", ModalGainOptimizer, "modulus_margin", _identity),
+    ("control.gain_mode_pooling", ModalGainOptimizer, "mode_pooling", _identity),
     ("control.svd_truncate_count", svd_control_matrix, "truncate_count", _identity),
     ("control.svd_rcond", svd_control_matrix, "rcond", _identity),
     ("control.svd_truncate_count", SVDReconstructor, "truncate_count", _identity),

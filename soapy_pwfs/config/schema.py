@@ -304,6 +304,14 @@ class ControlConfig:
         ge=32,
         since=2,
     )
+    gain_mode_pooling: int = spec(
+        5,
+        "optimized gains: neighbouring KL modes on each side whose temporal spectra are "
+        "averaged (less estimation noise on short windows).",
+        "",
+        ge=0,
+        since=2,
+    )
     gain_modulus_margin: float = spec(
         0.5,
         "optimized gains: smallest distance of the Nyquist locus to -1 every mode keeps "

@@ -369,7 +369,11 @@ class ModalGainOptimizer:
     segment_frames : int
         Welch segment.
     mode_pooling : int
-        Neighbouring modes on each side whose spectra are averaged (0: none).
+        Neighbouring modes on each side whose spectra are averaged (0: none;
+        ``control.gain_mode_pooling``). Per-mode spectra of a few hundred frames are
+        noisy enough to send single modes to the gain bounds: on ``conf/pwfs_1700.yaml``
+        at magnitude 13.5 (600 frames, update at frame 199) pooling 5 gave long-exposure
+        Strehl 0.800, none 0.755.
     """
 
     def __init__(
@@ -389,7 +393,7 @@ class ModalGainOptimizer:
         noise_variance_nm2: np.ndarray | None = None,
         noise_floor: str = "plateau",
         segment_frames: int = DEFAULT_SEGMENT_FRAMES,
-        mode_pooling: int = 0,
+        mode_pooling: int = 5,
     ) -> None:
         self.n_modes = int(n_modes)
         self.delay_frames, self.leak = int(delay_frames), float(leak)

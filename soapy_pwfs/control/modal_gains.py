@@ -463,7 +463,7 @@ class ModalGainOptimizer:
         if not self.due(k):
             return None
         self.update(k)
-        return self.gains
+        return self.gains.copy()
 
     def window(self) -> tuple[np.ndarray, np.ndarray]:
         """(frames, modes) measured modes and applied commands of the current window,

@@ -41,7 +41,7 @@ class GainCompensation:
         (n_slopes, n_modes) interaction matrix of all bands.
     estimator : object
         ``update(band_modes) -> gains (bands, modes)`` (e.g.
-        :class:`~soapy_pwfs.analysis.og_estimator.BandOpticalGainEstimator`).
+        :class:`~soapy_pwfs.control.og_estimator.BandOpticalGainEstimator`).
     mode : str
         One of :data:`MODES` other than ``none``.
     row_weights : numpy.ndarray, optional

@@ -1,3 +1,5 @@
+# Base of the Strehl-versus-sensing-bandwidth study (prism dispersion), small sizes
+#
 # Base configuration of the Strehl-versus-sensing-bandwidth study (docs/dispersion.md):
 #   python -m soapy_pwfs.experiments.dispersion_bandwidth conf/dispersion_loop.yaml \
 #       --out runs/dispersion_bandwidth

@@ -1,3 +1,5 @@
+# The paper's default: MKID pyramid sensing 500 + 1700 nm at once, combined slopes
+#
 # The paper's default: an MKID-read pyramid sensing 500 and 1700 nm at once,
 # slopes of both bands concatenated ("combined wavelength").
 # Derived quantities: soapy_pwfs info conf/mkid_500_1700.yaml

@@ -1,3 +1,5 @@
+# Five MKID bands over 500-1700 nm behind one pyramid, combined slopes, R = 30
+#
 # Five MKID energy bands spanning 500-1700 nm behind one pyramid (the paper's future work),
 # slopes of all bands concatenated, R = 30 at 1 um (expected for large MKID arrays).
 # Derived quantities: soapy_pwfs info conf/mkid_5band.yaml

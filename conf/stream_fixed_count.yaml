@@ -1,3 +1,5 @@
+# Photon-stream loop at 1700 nm: fixed-count frames of the last 10000 photons
+#
 # Photon-stream loop on the paper's 1700 nm sensor: fixed-count frames (the paper's
 # "fixed signal-to-noise frame from the last 10000 photons, updated every 100").
 # Everything not set here is conf/pwfs_1700.yaml's value (the schema defaults match it).

@@ -1,5 +1,8 @@
 """Command line: ``soapy_pwfs run | info | bench | sweep | paper | flux | gains | plot | cache``,
-``dispersion`` and ``soapy``.
+``dispersion``, ``soapy`` and ``examples``.
+
+A configuration argument is a YAML path or the name of a shipped configuration
+(``soapy_pwfs examples`` lists them; :mod:`soapy_pwfs.shipped` resolves them).
 
 Only this module prints. Every error ends the program with one line on stderr and no
 traceback (``--debug`` shows it). Exit status:
@@ -469,6 +472,47 @@ def cmd_dispersion(args) -> int:
     return 0
 
 
+def cmd_examples(args) -> int:
+    """List the shipped configurations, print one, or copy one (or all) into a folder."""
+    from soapy_pwfs import shipped
+
+    if args.all and args.name:
+        raise UsageError("--all", "copies every configuration: give no NAME with it")
+    if args.name is None and not args.all:
+        if args.out is not None:
+            raise UsageError("--out", "give the NAME of the configuration to copy (or --all)")
+        configs = shipped.shipped_configs()
+        width = max(len(c.name) for c in configs)
+        print(
+            "Shipped configurations: 'soapy_pwfs COMMAND NAME' runs one, "
+            "'soapy_pwfs examples NAME --out DIR' copies it to edit."
+        )
+        print(f"  {'NAME':<{width}}  {'COMMAND':<10}  DESCRIPTION")
+        for c in configs:
+            print(f"  {c.name:<{width}}  {c.command:<10}  {c.description}")
+        return EXIT_OK
+    if args.out is None:
+        if args.all:
+            raise UsageError("--all", "needs --out DIR")
+        print(shipped.get_shipped(args.name).path.read_text(encoding="utf-8"), end="")
+        return EXIT_OK
+    out = Path(args.out)
+    written = shipped.copy_all_shipped(out) if args.all else shipped.copy_shipped(args.name, out)
+    for path in written:
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _resolve_shipped_names(args) -> None:
+    """A configuration argument may be a shipped name instead of a path."""
+    from soapy_pwfs.shipped import resolve_config_argument
+
+    if isinstance(getattr(args, "config", None), str):
+        args.config = resolve_config_argument(args.config)
+    if args.command == "paper":
+        args.definition = [resolve_config_argument(d) for d in args.definition]
+
+
 def _add_set_option(parser: argparse.ArgumentParser, help_text: str) -> None:
     """The repeatable ``--set KEY=VALUE`` override shared by several commands."""
     parser.add_argument("--set", action="append", metavar="KEY=VALUE", help=help_text)
@@ -503,12 +547,17 @@ def build_parser() -> argparse.ArgumentParser:
     _add_dispersion_command(sub, common)
     _add_cache_command(sub, common)
     _add_soapy_command(sub, common)
+    _add_examples_command(sub, common)
     return parser
 
 
 def _with_config(p: argparse.ArgumentParser, required: bool = True) -> None:
     if required:
-        p.add_argument("config", help="YAML configuration (e.g. conf/mkid_500_1700.yaml)")
+        p.add_argument(
+            "config",
+            help="YAML configuration, or a shipped name (e.g. mkid_500_1700: see "
+            "'soapy_pwfs examples')",
+        )
     _add_set_option(p, "override a key, e.g. --set photometry.magnitude=12")
 
 
@@ -534,7 +583,12 @@ def _add_info_command(sub, common: argparse.ArgumentParser) -> None:
 def _add_bench_command(sub, common: argparse.ArgumentParser) -> None:
     """``soapy_pwfs bench``."""
     p = sub.add_parser("bench", parents=[common], help="measure speed and memory (writes JSON)")
-    p.add_argument("config", nargs="?", default=None, help="configuration to time (optional)")
+    p.add_argument(
+        "config",
+        nargs="?",
+        default=None,
+        help="configuration to time, a path or a shipped name (optional)",
+    )
     p.add_argument("--quick", action="store_true", help="small sizes only (a minute)")
     p.add_argument("--peers", action="store_true", help="also time OOPAO/SPECULA if installed")
     p.add_argument("--out", default=DEFAULT_BENCH_OUT, help="JSON result file")
@@ -589,7 +643,8 @@ def _add_paper_command(sub, common: argparse.ArgumentParser) -> None:
     p.add_argument(
         "definition",
         nargs="+",
-        help="paper definition(s), e.g. conf/paper/fig3_strehl_vs_magnitude.yaml, or "
+        help="paper definition(s), e.g. conf/paper/fig3_strehl_vs_magnitude.yaml (or the "
+        "shipped name paper/fig3_strehl_vs_magnitude), or "
         "conf/paper/*.yaml for every figure (with --out: one folder per figure in it)",
     )
     p.add_argument(
@@ -664,7 +719,7 @@ def _add_dispersion_command(sub, common: argparse.ArgumentParser) -> None:
         parents=[common],
         help="chromatic pupil offset vs wavelength of prism designs (CSV + PNG)",
     )
-    p.add_argument("config", help="study YAML (e.g. conf/dispersion/designs.yaml)")
+    p.add_argument("config", help="study YAML, or the shipped name dispersion/designs")
     p.add_argument("--out", default="runs/dispersion", help="output folder")
     p.set_defaults(func=cmd_dispersion)
 
@@ -679,11 +734,28 @@ def _add_cache_command(sub, common: argparse.ArgumentParser) -> None:
 def _add_soapy_command(sub, common: argparse.ArgumentParser) -> None:
     """``soapy_pwfs soapy``."""
     p = sub.add_parser("soapy", help="run a Soapy YAML with our WFS plugged in (needs soapy)")
-    p.add_argument("config", help="Soapy YAML (e.g. conf/soapy/mkid_pwfs.yaml)")
+    p.add_argument("config", help="Soapy YAML, or the shipped name soapy/mkid_pwfs")
     _add_set_option(p, "override a Soapy key, e.g. --set WFS.0.scheme=summed --set nIters=100")
     p.add_argument("--frames", type=int, help="loop frames (Soapy's nIters)")
     p.add_argument("--verbosity", type=int, help="Soapy's logging level (0 silent)")
     p.set_defaults(func=cmd_soapy)
+
+
+def _add_examples_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs examples``."""
+    p = sub.add_parser(
+        "examples",
+        parents=[common],
+        help="list the shipped configurations, print one, or copy one to edit",
+    )
+    p.add_argument("name", nargs="?", help="a shipped name (without it: the list)")
+    p.add_argument(
+        "--out",
+        help="copy NAME into this folder (with the paper definitions built on it and its "
+        "Soapy YAML; conf/'s layout; existing files are never overwritten)",
+    )
+    p.add_argument("--all", action="store_true", help="with --out: copy every configuration")
+    p.set_defaults(func=cmd_examples)
 
 
 def _one_line(text: str) -> str:
@@ -716,6 +788,7 @@ def main(argv: list[str] | None = None) -> int:
             args = parser.parse_args(argv)
         except SystemExit as exc:  # --help
             return int(exc.code or 0)
+        _resolve_shipped_names(args)
         return int(args.func(args) or 0)
     except (ConfigError, ParameterError) as exc:
         if debug:

@@ -1,3 +1,5 @@
+# Chromatic pupil offset vs wavelength of HARMONI- and LBT-like prism designs
+#
 # soapy_pwfs dispersion conf/dispersion/designs.yaml --out runs/dispersion
 #
 # Chromatic pupil offset of pyramid designs, as in the paper's "Optical dispersion"

@@ -1,3 +1,5 @@
+# On-line optical gains, N-band study: 3 MKID bands 500/1000/1700 nm, 160 phase px
+#
 # Issue 13, N-band study: 3 MKID bands 500/1000/1700 nm at 160 phase px (5 cm):
 # r0(500 nm) = 0.12 m = 2.4 px (soapy_pwfs info does not warn). Equal flux per band.
 name: og_3band_500_1700

@@ -1,3 +1,5 @@
+# On-line optical gains from the bands at the paper's 500 + 1700 nm, 160 phase px
+#
 # Issue 13: on-line optical gains from the bands, at the paper's 500 + 1700 nm. 160 phase px
 # (5 cm) sample r0 validly: r0(500 nm) = 0.12 m = 2.4 px, r0(1700 nm) = 0.52 m = 10.4 px
 # (soapy_pwfs info does not warn). Equal flux per band, as the paper.

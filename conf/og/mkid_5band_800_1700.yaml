@@ -1,3 +1,5 @@
+# On-line optical gains, N-band study: 5 MKID bands in 800-1700 nm, 80 phase px
+#
 # Issue 13, N-band study: 5 MKID bands in 800-1700 nm where 80 phase px
 # (10 cm) sample r0 validly: r0(800 nm) = 0.21 m = 2.1 px, r0(1700 nm) = 0.52 m = 5.2 px
 # (soapy_pwfs info does not warn). Equal flux per band, as the paper.

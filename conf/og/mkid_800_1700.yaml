@@ -1,3 +1,5 @@
+# On-line optical gains from two MKID bands, 800 + 1700 nm, 80 phase px
+#
 # Issue 13: on-line optical gains from the bands. Two MKID bands where 80 phase px
 # (10 cm) sample r0 validly: r0(800 nm) = 0.21 m = 2.1 px, r0(1700 nm) = 0.52 m = 5.2 px
 # (soapy_pwfs info does not warn). Equal flux per band, as the paper.

@@ -1,3 +1,5 @@
+# On-line optical gains, N-band study: 350-1850 nm as 1 MKID bin, 160 phase px
+#
 # Issue 13, N-band study: the same 350-1850 nm light cut into 1 contiguous MKID bin(s)
 # of equal width (width = spacing = 1500 / 1 nm), centres at the bin midpoints. The
 # optics propagate each band at its centre; the band width enters the photometry and,

@@ -1,3 +1,5 @@
+# On-line optical gains, N-band study: 350-1850 nm in 5 contiguous MKID bins, 160 px
+#
 # Issue 13, N-band study: the same 350-1850 nm light cut into 5 contiguous MKID bin(s)
 # of equal width (width = spacing = 1500 / 5 nm), centres at the bin midpoints. The
 # optics propagate each band at its centre; the band width enters the photometry and,

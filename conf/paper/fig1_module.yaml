@@ -1,3 +1,5 @@
+# Paper figure 1: the PWFS module at 500 and 1700 nm (residual phase, PSF, frames)
+#
 # Paper figure 1: the PWFS module at 500 and 1700 nm, 0.08" modulation -- the residual
 # phase after 10 closed-loop frames, the modulated PSF at the pyramid tip and the
 # noiseless detector frames.

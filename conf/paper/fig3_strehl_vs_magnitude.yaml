@@ -1,3 +1,5 @@
+# Paper figure 3: Strehl vs magnitude, single 500 / 1700 nm, 0.08 and 0.16 arcsec
+#
 # Paper figure 3: Strehl against magnitude for PWFS_500 and PWFS_1700 alone, at 0.08"
 # and 0.16" modulation; mean and spread over 4 atmospheres in the full profile.
 #   soapy_pwfs paper conf/paper/fig3_strehl_vs_magnitude.yaml --profile quick   # minutes

@@ -1,3 +1,5 @@
+# Paper figure 4: optical gains of KL modes 16 and 305 at 500 and 1700 nm, magnitude 10
+#
 # Paper figure 4: true vs measured amplitude of KL modes 16 and 305 at 500 and 1700 nm,
 # magnitude 10, with each band's own reconstruction; gains by the paper's closed-loop fit
 # and by the feedback-free push-pull method around residuals of the same loop.

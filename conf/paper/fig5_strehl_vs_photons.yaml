@@ -1,3 +1,5 @@
+# Paper figure 5: Strehl vs photons per frame for six band schemes (figure 6's runs)
+#
 # Paper figure 5: Strehl against photons per frame (the sensor's total over its bands),
 # single 500, single 1700, summed ("CCD with no dispersion"), combined, weighted and mmse.
 # Its runs are figure 6's (a sweep over magnitude, equal flux per band, so a two-band

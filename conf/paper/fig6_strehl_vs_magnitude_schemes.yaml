@@ -1,3 +1,5 @@
+# Paper figure 6: Strehl vs magnitude for six band schemes, equal flux per band
+#
 # Paper figure 6: Strehl against magnitude for single 500, single 1700, summed,
 # combined, weighted and mmse (equal flux per band, so two-band schemes get twice the
 # photons of one band).

@@ -1,3 +1,5 @@
+# A Soapy 0.15 YAML: the paper's default sensor (MKID, 500 + 1700 nm) as Soapy's WFS
+#
 # A plain Soapy 0.15 closed loop whose WFS is soapy_pwfs's polychromatic pyramid read by
 # an MKID (the paper's default: 500 + 1700 nm, combined slopes, 8 m, 40 px pupils).
 # Soapy does the atmosphere, the KL DM, the MVM reconstructor and the science camera.

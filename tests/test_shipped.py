@@ -1,0 +1,233 @@
+"""The shipped configurations: installed with the package, listed, named, copied."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from soapy_pwfs import shipped
+from soapy_pwfs.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+
+
+def run_cli(*args, cwd):
+    return subprocess.run(
+        [sys.executable, "-m", "soapy_pwfs", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+
+
+def test_every_package_and_conf_folder_is_listed_in_pyproject():
+    """Packages are listed by hand (``find`` cannot map conf/): a new subpackage or conf
+    subfolder missing from the list would be missing from the wheel."""
+    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
+    setuptools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed = set(setuptools["packages"])
+    code = {
+        ".".join(p.parent.relative_to(ROOT).parts)
+        for p in (ROOT / "soapy_pwfs").rglob("__init__.py")
+    }
+    conf = {"soapy_pwfs._conf"} | {
+        f"soapy_pwfs._conf.{d.name}" for d in CONF.iterdir() if d.is_dir() and d.name[0] != "_"
+    }
+    assert code | conf == listed
+    assert setuptools["package-dir"] == {"soapy_pwfs._conf": "conf"}
+    assert all(setuptools["package-data"][p] == ["*.yaml"] for p in conf)
+
+
+def test_the_installed_configurations_are_the_checkouts_conf_folder():
+    """One copy: the editable install maps soapy_pwfs._conf onto conf/ itself."""
+    assert shipped.shipped_root().resolve() == CONF.resolve()
+
+
+def test_every_shipped_yaml_is_listed_with_a_one_line_description():
+    configs = shipped.shipped_configs()
+    files = sorted(p.relative_to(CONF).with_suffix("").as_posix() for p in CONF.rglob("*.yaml"))
+    assert sorted(c.name for c in configs) == files
+    for c in configs:
+        assert c.path.read_text().startswith("# "), c.name
+        assert 20 <= len(c.description) <= 88, (c.name, c.description)
+        assert not c.description.startswith(("soapy_pwfs ", "python")), c.name
+    commands = {c.name: c.command for c in configs}
+    assert commands["mkid_500_1700"] == "run" and commands["og/mkid_800_1700"] == "run"
+    assert commands["paper/fig3_strehl_vs_magnitude"] == "paper"
+    assert commands["soapy/mkid_pwfs"] == "soapy"
+    assert commands["dispersion/designs"] == "dispersion"
+
+
+def test_every_run_configuration_loads(tmp_path):
+    from soapy_pwfs.config import load_config
+
+    for c in shipped.shipped_configs():
+        if c.command == "run":
+            assert load_config(c.path).name, c.name
+
+
+def test_a_name_resolves_to_the_shipped_file_and_a_path_stays_a_path(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert Path(shipped.resolve_config_argument("mkid_500_1700")) == CONF / "mkid_500_1700.yaml"
+    assert (
+        Path(shipped.resolve_config_argument("og/mkid_800_1700")) == CONF / "og/mkid_800_1700.yaml"
+    )
+    own = tmp_path / "mine.yaml"
+    own.write_text("name: mine\n")
+    assert shipped.resolve_config_argument(str(own)) == str(own)
+    # A missing YAML path is the loader's to report ("does not exist").
+    assert shipped.resolve_config_argument("nope.yaml") == "nope.yaml"
+
+
+@pytest.mark.parametrize("local", ["mkid_500_1700", "mkid_500_1700.yaml"])
+def test_a_name_that_is_also_a_local_file_is_refused_with_both_named(tmp_path, monkeypatch, local):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / local).write_text("name: edited\n")
+    with pytest.raises(ConfigError) as err:
+        shipped.resolve_config_argument("mkid_500_1700")
+    message = str(err.value)
+    assert f"local file {local}" in message
+    assert "shipped configuration mkid_500_1700" in message and str(CONF) in message
+    # The local file is still reachable as a path.
+    assert shipped.resolve_config_argument(f"./{local}") == f"./{local}"
+
+
+def test_a_mistyped_name_suggests_the_closest(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ConfigError, match="did you mean mkid_500_1700"):
+        shipped.resolve_config_argument("mkid_500_170")
+    with pytest.raises(ConfigError, match="did you mean paper/fig2_flux"):
+        shipped.get_shipped("paper/fig2_flx")
+
+
+def test_a_configuration_comes_with_its_paper_definitions_and_soapy_twin():
+    names = [c.name for c in shipped.companions("mkid_500_1700")]
+    papers = sorted(p.stem for p in (CONF / "paper").glob("*.yaml"))
+    assert names == [f"paper/{p}" for p in papers] + ["soapy/mkid_pwfs"]
+    assert [c.name for c in shipped.companions("paper/fig4_optical_gains")] == ["mkid_500_1700"]
+    assert shipped.companions("pwfs_1700") == [] and shipped.companions("soapy/mkid_pwfs") == []
+
+
+def test_the_soapy_twin_models_the_same_sensor():
+    """A Soapy YAML copied as the twin of a native configuration must be that sensor."""
+    for native, twins in shipped.SOAPY_TWINS.items():
+        ours = yaml.safe_load(shipped.get_shipped(native).path.read_text())
+        for twin in twins:
+            soapy = yaml.safe_load(shipped.get_shipped(twin).path.read_text())
+            wfs = soapy["WFS"][0]
+            assert wfs["wavelengths_nm"] == ours["wfs"]["wavelengths_nm"]
+            assert wfs["bandwidths_nm"] == ours["wfs"]["bandwidths_nm"]
+            assert wfs["amplitude_modulation"] == ours["wfs"]["modulation_arcsec"]
+            assert wfs["nxSubaps"] == ours["wfs"]["detector_pupil_px"]
+            assert wfs["pupil_separation"] == ours["wfs"]["pupil_separation_px"]
+            assert wfs["scheme"] == ours["control"]["scheme"]
+            assert wfs["detector"].lower() == ours["detector"]["type"]
+            assert wfs["GSMag"] == ours["photometry"]["magnitude"]
+            assert wfs["photometry_model"] == ours["photometry"]["model"]
+            assert soapy["Telescope"]["telDiam"] == ours["telescope"]["diameter_m"]
+            obstruction = soapy["Telescope"]["obsDiam"] / soapy["Telescope"]["telDiam"]
+            assert obstruction == pytest.approx(ours["telescope"]["central_obstruction"])
+            assert soapy["Atmosphere"]["r0"] == ours["atmosphere"]["r0_500nm_m"]
+            assert soapy["DM"][0]["nxActuators"] == ours["dm"]["n_modes"]
+            assert 1 / soapy["loopTime"] == ours["loop"]["frame_rate_hz"]
+
+
+def test_copied_paper_definitions_find_the_copied_base(tmp_path):
+    from soapy_pwfs.experiments.paper import load_paper_figure
+
+    written = shipped.copy_shipped("mkid_500_1700", tmp_path / "mine")
+    assert written[0] == tmp_path / "mine" / "mkid_500_1700.yaml"
+    assert (tmp_path / "mine" / "soapy" / "mkid_pwfs.yaml").read_bytes() == (
+        CONF / "soapy" / "mkid_pwfs.yaml"
+    ).read_bytes()
+    figure = load_paper_figure(
+        tmp_path / "mine" / "paper" / "fig3_strehl_vs_magnitude.yaml", "quick"
+    )
+    assert figure.config_path == (tmp_path / "mine" / "mkid_500_1700.yaml").resolve()
+
+
+def test_a_copy_never_overwrites_and_a_refused_copy_writes_nothing(tmp_path):
+    out = tmp_path / "mine"
+    (out / "paper").mkdir(parents=True)
+    edited = out / "paper" / "fig2_flux.yaml"
+    edited.write_text("# my own edit\n")
+    with pytest.raises(ConfigError, match=r"fig2_flux.yaml exists; examples never overwrites"):
+        shipped.copy_shipped("mkid_500_1700", out)
+    assert edited.read_text() == "# my own edit\n"
+    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == ["fig2_flux.yaml"]
+    # A file of its own name in the way is refused too, as is an --out that is a file.
+    (tmp_path / "file").write_text("")
+    with pytest.raises(ConfigError, match="is an existing file, not a folder"):
+        shipped.copy_shipped("pwfs_1700", tmp_path / "file")
+
+
+def test_copy_all_mirrors_conf(tmp_path):
+    written = shipped.copy_all_shipped(tmp_path)
+    copied = sorted(p.relative_to(tmp_path).as_posix() for p in written)
+    assert copied == sorted(p.relative_to(CONF).as_posix() for p in CONF.rglob("*.yaml"))
+
+
+def test_cli_examples_lists_prints_and_copies(tmp_path):
+    listing = run_cli("examples", cwd=tmp_path)
+    assert listing.returncode == 0, listing.stderr
+    for c in shipped.shipped_configs():
+        line = next(row for row in listing.stdout.splitlines() if row.split()[:1] == [c.name])
+        assert line.split()[1] == c.command and line.endswith(c.description)
+    printed = run_cli("examples", "pwfs_1700", cwd=tmp_path)
+    assert printed.stdout == (CONF / "pwfs_1700.yaml").read_text()
+    copied = run_cli("examples", "paper/fig2_flux", "--out", "here", cwd=tmp_path)
+    assert copied.returncode == 0, copied.stderr
+    assert copied.stdout.split() == [
+        "wrote",
+        "here/paper/fig2_flux.yaml",
+        "wrote",
+        "here/mkid_500_1700.yaml",
+    ]
+    again = run_cli("examples", "paper/fig2_flux", "--out", "here", cwd=tmp_path)
+    assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1
+    assert "never overwrites" in again.stderr
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["examples", "nothing"], "no shipped configuration is named 'nothing'"),
+        (["examples", "--out", "x"], "--out: give the NAME"),
+        (["examples", "--all"], "--all: needs --out"),
+        (["examples", "pwfs_1700", "--all", "--out", "x"], "give no NAME"),
+        (["run", "pwfs_170"], "did you mean pwfs_1700"),
+    ],
+)
+def test_cli_examples_errors_are_one_line_with_status_2(tmp_path, args, message):
+    out = run_cli(*args, cwd=tmp_path)
+    assert out.returncode == 2 and message in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+
+
+def test_cli_takes_shipped_names_from_any_folder(tmp_path):
+    """info, run and paper accept a name from a folder with no conf/ in it."""
+    info = run_cli("info", "mkid_500_1700", "--json", cwd=tmp_path)
+    assert info.returncode == 0, info.stderr
+    bands = json.loads(info.stdout)["bands"]
+    assert [b["wavelength_nm"] for b in bands] == [500.0, 1700.0]
+    small = [
+        "--set", "telescope.diameter_m=2", "--set", "wfs.detector_pupil_px=10",
+        "--set", "wfs.oversampling=2", "--set", "dm.n_modes=20",
+        "--set", "loop.burn_in_frames=2", "--set", "output.figures=false",
+    ]  # fmt: skip
+    run = run_cli("run", "mkid_500_1700", "--frames", "6", "--out", "r", *small, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["frames"] == 6
+    resolved = yaml.safe_load((tmp_path / "r" / "config.yaml").read_text())
+    assert resolved["name"] == "mkid_500_1700" and resolved["wfs"]["wavelengths_nm"] == [500, 1700]
+    (tmp_path / "mkid_500_1700.yaml").write_text("name: mine\n")
+    clash = run_cli("run", "mkid_500_1700", cwd=tmp_path)
+    assert clash.returncode == 2 and "names both the local file" in clash.stderr

@@ -117,6 +117,24 @@ def _warn(line: str) -> None:
     print(f"soapy_pwfs: warning: {line}", file=sys.stderr)
 
 
+def _burn_in_within(path: str, overrides: dict) -> None:
+    """``--frames`` no longer than the configuration's burn-in: a fifth of the frames
+    (as sweeps do), with a warning, so ``run NAME --frames 50`` of a shipped
+    configuration runs instead of stopping on ``loop.burn_in_frames``."""
+    from soapy_pwfs.config import load_config
+
+    frames = overrides["loop.frames"]
+    others = {k: v for k, v in overrides.items() if k != "loop.frames"}
+    burn = load_config(path, others).loop.burn_in_frames
+    if frames > burn:
+        return
+    overrides["loop.burn_in_frames"] = frames // 5
+    _warn(
+        f"--frames {frames} is not more than loop.burn_in_frames ({burn}): the burn-in is "
+        f"{frames // 5} frames (a fifth, as in sweeps); --set loop.burn_in_frames=N chooses"
+    )
+
+
 def _load(args) -> object:
     from soapy_pwfs.config import load_config
     from soapy_pwfs.config.validate import sampling_warnings
@@ -124,6 +142,8 @@ def _load(args) -> object:
     overrides = _parse_overrides(getattr(args, "set", []))
     if getattr(args, "frames", None) is not None:
         overrides["loop.frames"] = args.frames
+        if args.frames > 0 and "loop.burn_in_frames" not in overrides:
+            _burn_in_within(args.config, overrides)
     if getattr(args, "seed", None) is not None:
         overrides["seed"] = args.seed
     config = load_config(args.config, overrides)
@@ -800,6 +820,11 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"soapy_pwfs: output error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_OUTPUT
+    except BrokenPipeError:
+        # The reader of stdout stopped reading (soapy_pwfs examples | head): what it took
+        # was written; point stdout at /dev/null so the exit-time flush cannot raise again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except KeyboardInterrupt:
         if debug:
             import traceback

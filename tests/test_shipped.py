@@ -231,3 +231,36 @@ def test_cli_takes_shipped_names_from_any_folder(tmp_path):
     (tmp_path / "mkid_500_1700.yaml").write_text("name: mine\n")
     clash = run_cli("run", "mkid_500_1700", cwd=tmp_path)
     assert clash.returncode == 2 and "names both the local file" in clash.stderr
+
+
+def test_a_reader_that_stops_reading_is_not_an_error(tmp_path):
+    """``soapy_pwfs examples | head`` ends quietly with status 0, not an internal error."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "soapy_pwfs", "examples"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        cwd=tmp_path,
+    )
+    proc.stdout.close()  # before the child has imported anything: its first write fails
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0 and stderr == b""
+
+
+def test_run_frames_shorter_than_the_burn_in_takes_a_fifth_of_them(tmp_path):
+    """``run mkid_500_1700 --frames 50`` (burn-in 200 in the file) runs, with a warning;
+    an explicit ``--set loop.burn_in_frames`` is kept."""
+    small = [
+        "--set", "telescope.diameter_m=2", "--set", "wfs.detector_pupil_px=10",
+        "--set", "wfs.oversampling=2", "--set", "dm.n_modes=20",
+        "--set", "output.figures=false",
+    ]  # fmt: skip
+    out = run_cli("run", "mkid_500_1700", "--frames", "10", "--out", "r", *small, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "--frames 10 is not more than loop.burn_in_frames (200): the burn-in is 2" in out.stderr
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["frames"] == 10 and summary["burn_in_frames"] == 2
+    explicit = run_cli(
+        "run", "mkid_500_1700", "--frames", "10", "--set", "loop.burn_in_frames=10", *small,
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert explicit.returncode == 2 and "loop.burn_in_frames" in explicit.stderr

@@ -6,6 +6,10 @@ site_description: Polychromatic pyramid wavefront sensor read by an MKID array, 
 docs_dir: docs
 site_dir: site
 strict: true
+exclude_docs: |
+  /hooks/
+hooks:
+  - docs/hooks/sphinx_roles.py
 
 theme:
   name: material
@@ -73,6 +77,7 @@ nav:
   - Engineering:
       - Architecture: architecture.md
       - Performance: performance.md
+      - Releases and CI: release.md
       - Changelog and versions: changelog.md
   - API reference:
       - Overview: api/index.md

@@ -174,25 +174,33 @@ def test_copy_all_mirrors_conf(tmp_path):
     assert copied == sorted(p.relative_to(CONF).as_posix() for p in CONF.rglob("*.yaml"))
 
 
-def test_cli_examples_lists_prints_and_copies(tmp_path):
-    listing = run_cli("examples", cwd=tmp_path)
-    assert listing.returncode == 0, listing.stderr
+def cli(capsys, *args) -> tuple[int, str, str]:
+    """The command line in this process (no interpreter start): status, stdout, stderr."""
+    from soapy_pwfs.cli import main
+
+    status = main(list(args))
+    out = capsys.readouterr()
+    return status, out.out, out.err
+
+
+def test_cli_examples_lists_prints_and_copies(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    status, listing, _ = cli(capsys, "examples")
+    assert status == 0
     for c in shipped.shipped_configs():
-        line = next(row for row in listing.stdout.splitlines() if row.split()[:1] == [c.name])
+        line = next(row for row in listing.splitlines() if row.split()[:1] == [c.name])
         assert line.split()[1] == c.command and line.endswith(c.description)
-    printed = run_cli("examples", "pwfs_1700", cwd=tmp_path)
-    assert printed.stdout == (CONF / "pwfs_1700.yaml").read_text()
-    copied = run_cli("examples", "paper/fig2_flux", "--out", "here", cwd=tmp_path)
-    assert copied.returncode == 0, copied.stderr
-    assert copied.stdout.split() == [
+    assert cli(capsys, "examples", "pwfs_1700")[1] == (CONF / "pwfs_1700.yaml").read_text()
+    status, copied, _ = cli(capsys, "examples", "paper/fig2_flux", "--out", "here")
+    assert status == 0
+    assert copied.split() == [
         "wrote",
         "here/paper/fig2_flux.yaml",
         "wrote",
         "here/mkid_500_1700.yaml",
     ]
-    again = run_cli("examples", "paper/fig2_flux", "--out", "here", cwd=tmp_path)
-    assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1
-    assert "never overwrites" in again.stderr
+    status, _, err = cli(capsys, "examples", "paper/fig2_flux", "--out", "here")
+    assert status == 2 and len(err.strip().splitlines()) == 1 and "never overwrites" in err
 
 
 @pytest.mark.parametrize(
@@ -203,34 +211,52 @@ def test_cli_examples_lists_prints_and_copies(tmp_path):
         (["examples", "--all"], "--all: needs --out"),
         (["examples", "pwfs_1700", "--all", "--out", "x"], "give no NAME"),
         (["run", "pwfs_170"], "did you mean pwfs_1700"),
+        # every command that takes a configuration resolves names
+        (["info", "mkid_500_170"], "did you mean mkid_500_1700"),
+        (["sweep", "pwfs_170", "--out", "s"], "did you mean pwfs_1700"),
+        (["flux", "pwfs_170"], "did you mean pwfs_1700"),
+        (["bench", "pwfs_170"], "did you mean pwfs_1700"),
+        (["paper", "paper/fig2_flx"], "did you mean paper/fig2_flux"),
+        (["soapy", "soapy/mkid_pwf"], "did you mean soapy/mkid_pwfs"),
+        (["dispersion", "dispersion/design"], "did you mean dispersion/designs"),
     ],
 )
-def test_cli_examples_errors_are_one_line_with_status_2(tmp_path, args, message):
-    out = run_cli(*args, cwd=tmp_path)
-    assert out.returncode == 2 and message in out.stderr
-    assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+def test_cli_examples_errors_are_one_line_with_status_2(
+    tmp_path, monkeypatch, capsys, args, message
+):
+    monkeypatch.chdir(tmp_path)
+    status, _, err = cli(capsys, *args)
+    assert status == 2 and message in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not any(tmp_path.iterdir())  # refused before anything was written
 
 
-def test_cli_takes_shipped_names_from_any_folder(tmp_path):
-    """info, run and paper accept a name from a folder with no conf/ in it."""
-    info = run_cli("info", "mkid_500_1700", "--json", cwd=tmp_path)
-    assert info.returncode == 0, info.stderr
-    bands = json.loads(info.stdout)["bands"]
-    assert [b["wavelength_nm"] for b in bands] == [500.0, 1700.0]
-    small = [
-        "--set", "telescope.diameter_m=2", "--set", "wfs.detector_pupil_px=10",
-        "--set", "wfs.oversampling=2", "--set", "dm.n_modes=20",
-        "--set", "loop.burn_in_frames=2", "--set", "output.figures=false",
-    ]  # fmt: skip
-    run = run_cli("run", "mkid_500_1700", "--frames", "6", "--out", "r", *small, cwd=tmp_path)
+SMALL_RUN = [
+    "--set", "telescope.diameter_m=2", "--set", "wfs.detector_pupil_px=10",
+    "--set", "wfs.oversampling=2", "--set", "dm.n_modes=20", "--set", "output.figures=false",
+]  # fmt: skip
+
+
+def test_cli_takes_shipped_names_from_any_folder(tmp_path, monkeypatch, capsys):
+    """run (a fresh process), info and flux accept a name in a folder without conf/."""
+    run = run_cli(
+        "run", "mkid_500_1700", "--frames", "6", "--out", "r", *SMALL_RUN,
+        "--set", "loop.burn_in_frames=2", cwd=tmp_path,
+    )  # fmt: skip
     assert run.returncode == 0, run.stderr
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
-    assert summary["frames"] == 6
+    assert summary["frames"] == 6 and summary["burn_in_frames"] == 2
     resolved = yaml.safe_load((tmp_path / "r" / "config.yaml").read_text())
     assert resolved["name"] == "mkid_500_1700" and resolved["wfs"]["wavelengths_nm"] == [500, 1700]
+    monkeypatch.chdir(tmp_path)
+    status, info, _ = cli(capsys, "info", "mkid_500_1700", "--json")
+    assert status == 0
+    assert [b["wavelength_nm"] for b in json.loads(info)["bands"]] == [500.0, 1700.0]
+    assert cli(capsys, "flux", "mkid_500_1700", "--out", "f")[0] == 0
+    assert (tmp_path / "f" / "magnitude_flux.csv").is_file()
     (tmp_path / "mkid_500_1700.yaml").write_text("name: mine\n")
-    clash = run_cli("run", "mkid_500_1700", cwd=tmp_path)
-    assert clash.returncode == 2 and "names both the local file" in clash.stderr
+    status, _, err = cli(capsys, "run", "mkid_500_1700")
+    assert status == 2 and "names both the local file mkid_500_1700.yaml" in err
 
 
 def test_a_reader_that_stops_reading_is_not_an_error(tmp_path):
@@ -246,21 +272,17 @@ def test_a_reader_that_stops_reading_is_not_an_error(tmp_path):
     assert proc.returncode == 0 and stderr == b""
 
 
-def test_run_frames_shorter_than_the_burn_in_takes_a_fifth_of_them(tmp_path):
+def test_run_frames_shorter_than_the_burn_in_takes_a_fifth_of_them(tmp_path, monkeypatch, capsys):
     """``run mkid_500_1700 --frames 50`` (burn-in 200 in the file) runs, with a warning;
     an explicit ``--set loop.burn_in_frames`` is kept."""
-    small = [
-        "--set", "telescope.diameter_m=2", "--set", "wfs.detector_pupil_px=10",
-        "--set", "wfs.oversampling=2", "--set", "dm.n_modes=20",
-        "--set", "output.figures=false",
-    ]  # fmt: skip
-    out = run_cli("run", "mkid_500_1700", "--frames", "10", "--out", "r", *small, cwd=tmp_path)
-    assert out.returncode == 0, out.stderr
-    assert "--frames 10 is not more than loop.burn_in_frames (200): the burn-in is 2" in out.stderr
+    monkeypatch.chdir(tmp_path)
+    status, _, err = cli(capsys, "run", "mkid_500_1700", "--frames", "10", "--out", "r", *SMALL_RUN)
+    assert status == 0, err
+    assert "--frames 10 is not more than loop.burn_in_frames (200): the burn-in is 2" in err
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["frames"] == 10 and summary["burn_in_frames"] == 2
-    explicit = run_cli(
-        "run", "mkid_500_1700", "--frames", "10", "--set", "loop.burn_in_frames=10", *small,
-        cwd=tmp_path,
+    status, _, err = cli(
+        capsys, "run", "mkid_500_1700", "--frames", "10", "--set", "loop.burn_in_frames=10",
+        *SMALL_RUN,
     )  # fmt: skip
-    assert explicit.returncode == 2 and "loop.burn_in_frames" in explicit.stderr
+    assert status == 2 and "loop.burn_in_frames" in err

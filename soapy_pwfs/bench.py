@@ -67,6 +67,13 @@ MAX_SPREAD = 3.0
 MAX_ATTEMPTS = 4
 
 
+def _shipped(name: str) -> str:
+    """Path of a shipped configuration (installed with the package, in a wheel too)."""
+    from soapy_pwfs.shipped import get_shipped
+
+    return str(get_shipped(name).path)
+
+
 def repeat_ms(func: Callable[[], object], repeats: int, clock=time.perf_counter) -> list[float]:
     """Milliseconds of ``repeats`` calls of ``func`` after one warm-up call."""
     func()
@@ -530,6 +537,39 @@ def optimizer_update_cost(
     }
 
 
+def gain_probe_cost(config_path: str, frames: int = 20, repeats: int = 5) -> dict:
+    """The optical-gain probe of ``control.modal_gains: optimized`` against a loop frame.
+
+    One process, the same simulation: the probe's push-pull around a residual (minimum
+    of ``repeats``) and the closed loop's seconds per frame (``frames`` frames). The
+    update of the gains costs the probe plus the optimiser (``optimizer_update_cost``);
+    ``fraction_of_covered_frames`` is the probe's share of the ``gain_update_frames``
+    frames an update covers (issue 19 asks the whole update <= 0.05).
+    """
+    from soapy_pwfs.loop.gain_control import OpticalGainProbe
+
+    with tempfile.TemporaryDirectory() as cache:
+        config = load_config(config_path, {"loop.frames": frames, "loop.burn_in_frames": 5})
+        sim = Simulation(config, cache_dir=Path(cache))
+        sim.run(frames=5)
+        loop_s = sim.run().seconds_per_frame
+        residual = sim.components.atmosphere.opd_nm()
+        probe = OpticalGainProbe(sim.components)
+        with single_threaded_blas():
+            times = repeat_ms(lambda: probe.measure(residual), repeats)
+    update_frames = config.control.gain_update_frames
+    return {
+        "case": "modal_gain_probe",
+        "config": config_path,
+        "probed_modes": len(probe.modes),
+        "probe_ms": min(times),
+        "loop_frame_ms": 1e3 * loop_s,
+        "probe_over_loop_frames": min(times) / (1e3 * loop_s),
+        "update_frames": update_frames,
+        "fraction_of_covered_frames": min(times) / (1e3 * loop_s * update_frames),
+    }
+
+
 def run_benchmarks(
     config: str | None = None,
     quick: bool = False,
@@ -574,12 +614,7 @@ def run_benchmarks(
             report,
         )
     )
-    root = Path(__file__).resolve().parents[1]
-    for path in (
-        [config]
-        if config
-        else [str(root / "conf" / "pwfs_1700.yaml"), str(root / "conf" / "mkid_500_1700.yaml")]
-    ):
+    for path in [config] if config else [_shipped("pwfs_1700"), _shipped("mkid_500_1700")]:
         if quick and config is None and "mkid" not in path:
             continue
         report(f"closed loop: {path}")
@@ -606,7 +641,7 @@ def run_benchmarks(
                     report,
                 )
             )
-        paper = str(root / "conf" / "mkid_500_1700.yaml")
+        paper = _shipped("mkid_500_1700")
         for label, overrides in (
             ("single500_of_2bands_160px", {"control.scheme": "single", "control.band": 0}),
             (
@@ -634,6 +669,9 @@ def run_benchmarks(
                 "optimizer_update_cost", {"n_modes": n_modes, "window_frames": window}, report
             )
         )
+    report("modal gain probe: the paper's two-band sensor (160 phase px)")
+    two_band = _shipped("mkid_500_1700")
+    cases.append(_subprocess_case("gain_probe_cost", {"config_path": two_band}, report))
     if peers:
         cases += _peer_cases(report, "80" if quick else "80 160")
     result = {
@@ -665,9 +703,8 @@ def stream_case(magnitude: float, n_substeps: int = 4, repeats: int = 5) -> dict
     peak of Python/NumPy allocations (tracemalloc) during one frame.
     """
 
-    root = Path(__file__).resolve().parents[1]
     plan = load_plan(
-        root / "conf" / "pwfs_1700.yaml",
+        _shipped("pwfs_1700"),
         {"photometry.magnitude": magnitude, "detector.dead_time_us": 10.0},
     )
     config = plan.config

@@ -25,6 +25,7 @@ import scipy
 
 from soapy_pwfs._version import __version__
 from soapy_pwfs.analysis.og_figures import plot_estimated_gains
+from soapy_pwfs.analysis.run_budget import run_error_budget, write_budget_figures
 from soapy_pwfs.assembly.build import Components
 from soapy_pwfs.assembly.plan import resolve
 from soapy_pwfs.cache import (
@@ -144,9 +145,14 @@ def write_json(path: Path, data: dict) -> None:
     atomic_write_text(path, json.dumps(_json_safe(data), indent=2) + "\n")
 
 
-def summary_dict(components: Components, result: LoopResult, derived: dict) -> dict:
-    """Everything summary.json holds."""
+def summary_dict(
+    components: Components, result: LoopResult, derived: dict, budget: dict | None = None
+) -> dict:
+    """Everything summary.json holds (``budget``: :func:`run_error_budget`'s, made here
+    when not given)."""
     cfg = components.config
+    if budget is None:
+        budget = run_error_budget(components, result)
     control = components.control
     return {
         "name": cfg.name,
@@ -170,6 +176,8 @@ def summary_dict(components: Components, result: LoopResult, derived: dict) -> d
             "condition_number": control.condition_number,
         },
         "n_slopes": components.sensor.n_slopes,
+        "modal_gains": cfg.control.modal_gains,
+        "error_budget_nm": budget,
         **_online_gain_summary(result),
         "setup_seconds": result.timings_s,
         "derived": derived,
@@ -243,7 +251,10 @@ def _write_files(
         }
     if result.estimated_optical_gains is not None:
         arrays["estimated_optical_gains"] = result.estimated_optical_gains
+    if result.modal_gain_updates is not None:
+        arrays |= result.modal_gain_updates
     np.savez_compressed(out_dir / "telemetry.npz", **arrays)
+    budget = run_error_budget(components, result)
     if figures:
         # matplotlib is imported only when figures are drawn (--no-figures runs,
         # sweeps and tests do without its import time).
@@ -257,5 +268,6 @@ def _write_files(
                 cfg.wfs.wavelengths_nm,
                 title=f"On-line optical gains at frame {len(result.estimated_optical_gains)}",
             )
+        write_budget_figures(out_dir, components, result, budget)
     # Last: a folder with summary.json is complete.
-    write_json(out_dir / "summary.json", summary_dict(components, result, derived))
+    write_json(out_dir / "summary.json", summary_dict(components, result, derived, budget))

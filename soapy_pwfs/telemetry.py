@@ -1,8 +1,7 @@
 """What a closed-loop run returns: per-frame telemetry and the summary scalars.
 
-Both loops (the frame model in :mod:`soapy_pwfs.loop`, the photon stream in
-:mod:`soapy_pwfs.stream.loop`) return a :class:`LoopResult`; :mod:`soapy_pwfs.outputs`
-writes it.
+The one loop (:mod:`soapy_pwfs.loop.engine`), on the frame model or the photon stream,
+returns a :class:`LoopResult`; :mod:`soapy_pwfs.outputs` writes it.
 """
 
 from __future__ import annotations
@@ -28,11 +27,14 @@ class LoopResult:
     timings_s: dict[str, float] = field(default_factory=dict)
     interrupted: bool = False
     band_measured_modes_nm: np.ndarray | None = None
-    #: Photon-stream runs only: per-frame schedule and counts (soapy_pwfs.stream.loop).
+    #: Photon-stream runs only: per-frame schedule and counts (soapy_pwfs.loop.photon_stream).
     stream_telemetry: dict | None = None
     empty_frames: int = 0
     #: (frames, bands, modes) on-line optical gains (control.optical_gain_compensation)
     estimated_optical_gains: np.ndarray | None = None
+    #: ``control.modal_gains: optimized``: ``gain_update_frames`` (updates,), the
+    #: ``gain_updates`` (updates, modes) and the optical gains they used (``gain_update_og``)
+    modal_gain_updates: dict[str, np.ndarray] | None = None
     #: residual OPD (nm) at the frames asked for by ``Simulation.run(keep_residuals_at=)``
     residual_snapshots: dict[int, np.ndarray] = field(default_factory=dict)
 

@@ -70,6 +70,37 @@ def check_families(config: SimulationConfig, detector: DetectorMember, scheme: S
             )
 
 
+def check_modal_gains(config: SimulationConfig) -> None:
+    """``control.modal_gains: optimized`` needs frames of the frame model and a gain."""
+    ctl = config.control
+    if ctl.modal_gains != "optimized":
+        return
+    fb = config.frame_builder
+    if fb.type != "fixed_exposure" or fb.stream:
+        raise ConfigError(
+            "control.modal_gains",
+            "optimized gains run in the frame loop, not on the photon stream: set it to "
+            "fixed or use frame_builder.type: fixed_exposure with stream: false",
+        )
+    if ctl.gain <= 0:
+        raise ConfigError(
+            "control.gain",
+            "is the bootstrap gain of control.modal_gains: optimized and must be > 0",
+        )
+
+
+def modal_gain_warnings(config: SimulationConfig) -> list[str]:
+    """Optimised gains that never update in this run."""
+    ctl = config.control
+    if ctl.modal_gains == "optimized" and config.loop.frames < ctl.gain_bootstrap_frames:
+        return [
+            f"control.gain_bootstrap_frames: the first gain update comes after "
+            f"{ctl.gain_bootstrap_frames} frames, beyond loop.frames ({config.loop.frames}): "
+            "the whole run is at control.gain; lower it or run longer"
+        ]
+    return []
+
+
 def check_modes(config: SimulationConfig, n_phase: int) -> None:
     """Refuse a modal basis the pupil cannot represent."""
     n_pupil = math.pi / 4 * n_phase**2 * (1 - config.telescope.central_obstruction**2)

@@ -21,8 +21,10 @@ import numpy as np
 from soapy_pwfs.assembly.checks import (
     band_groups,
     check_families,
+    check_modal_gains,
     check_modes,
     flux_warnings,
+    modal_gain_warnings,
     sampling_warnings,
 )
 from soapy_pwfs.assembly.flux import detected_photons_per_band, photons_per_band
@@ -103,6 +105,7 @@ def resolve(config: SimulationConfig) -> Plan:
     scheme = control_scheme(config)
     check_families(config, detector, scheme)
     check_modes(config, wfs.n_phase)
+    check_modal_gains(config)
     validate_frame_builder(config, wfs.modulation_points())
     groups = band_groups(config, detector)
     photons = photons_per_band(config)
@@ -113,6 +116,7 @@ def resolve(config: SimulationConfig) -> Plan:
         sampling_warnings(config, wfs, scheme)
         + frame_builder_warnings(config, float(np.sum(detected)))
         + flux_warnings(config, detected, detector)
+        + modal_gain_warnings(config)
     )
     return Plan(config, wfs, detector, scheme, photons, detected, groups, tuple(warnings))
 

@@ -29,6 +29,7 @@ import numpy as np
 
 from soapy_pwfs.assembly.build import Components
 from soapy_pwfs.control.integrator import Integrator
+from soapy_pwfs.loop.gain_control import ModalGainControl
 from soapy_pwfs.loop.modal_telemetry import ModalTelemetry
 from soapy_pwfs.loop.reconstruction import Reconstruction
 from soapy_pwfs.loop.side_work import SideWork
@@ -65,8 +66,12 @@ def run_loop(
     telemetry: ModalTelemetry,
     on_frame=None,
     keep_residuals_at: frozenset[int] = frozenset(),
+    gains: ModalGainControl | None = None,
 ) -> LoopResult:
     """Run ``n_frames`` loop frames (modulation cycles) with ``source``'s measurements.
+
+    ``gains``: the optimised modal gains (``control.modal_gains: optimized``), fed each
+    measurement before the integrator steps.
 
     A KeyboardInterrupt ends the loop after the sub-step in progress: the finished
     frames are returned, flagged ``interrupted``.
@@ -101,6 +106,8 @@ def run_loop(
                     empty += not np.any(measurement.frames)  # zero slopes: command held
                     estimate = reconstruction.estimate(measurement.slopes, integrator.commands)
                     telemetry.record(measured, estimate, measurement.slopes, side.submit_telemetry)
+                    if gains is not None:
+                        gains.before_step(measured, estimate, integrator.commands, residual)
                     schedule.add(measurement.due_substep, integrator.step(estimate))
                     measured += 1
                 commands = None if last else schedule.due(j + 1)
@@ -135,6 +142,7 @@ def run_loop(
         interrupted=interrupted,
         empty_frames=int(empty),
         stream_telemetry=stream_telemetry,
+        modal_gain_updates=None if gains is None else gains.telemetry(),
         # modal telemetry is per loop frame (the frame model: one measurement each)
         **telemetry.arrays(done),
     )

@@ -13,6 +13,7 @@ from soapy_pwfs.assembly.plan import Plan, resolve
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.integrator import Integrator
 from soapy_pwfs.loop.engine import run_loop
+from soapy_pwfs.loop.gain_control import ModalGainControl
 from soapy_pwfs.loop.modal_telemetry import ModalTelemetry
 from soapy_pwfs.loop.photon_stream import PhotonStreamSource
 from soapy_pwfs.loop.reconstruction import Reconstruction
@@ -105,6 +106,11 @@ class Simulation:
         keep_modes = keep_modes and isinstance(source, FrameModelSource)
         bands = self.band_matrices() if keep_modes else []
         telemetry = ModalTelemetry(c, n_frames, keep_modes, bands, reconstruction)
+        gains = (
+            ModalGainControl(c, integrator, reconstruction)
+            if ctl.modal_gains == "optimized"
+            else None
+        )
         return run_loop(
             c,
             source,
@@ -114,6 +120,7 @@ class Simulation:
             telemetry,
             on_frame,
             frozenset(keep_residuals_at),
+            gains,
         )
 
     def _source(self, n_frames: int, seed: int) -> FrameSource:

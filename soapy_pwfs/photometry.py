@@ -10,13 +10,23 @@ All counts are photons *arriving* at the wavefront sensor (after ``throughput``,
 detector quantum efficiency, which the detector model applies). They are means: photon
 noise is drawn by the detector, not here.
 
+Across a band the photons are not all at its centre: :func:`spectral_shape` gives the
+source's relative photon spectral density per nm for each model (``"equal"``: flat per
+nm inside each band; ``"table"``: a user CSV, :func:`read_spectrum_csv`), and
+:func:`sample_weights` the share of a band's photons in each wavelength sample of a
+:class:`~soapy_pwfs.optics.spectral.SpectralSampling` (docs/broadband.md).
+
 Units: wavelengths and band widths in nm at the interface (as the rest of the package),
 micrometres internally where the zero points are tabulated; areas in m^2, times in s.
 """
 
 from __future__ import annotations
 
+import csv
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Final
 
 import aotools
@@ -31,10 +41,15 @@ __all__ = [
     "MAGNITUDE_RANGE",
     "MODELS",
     "STANDARD_BANDS",
+    "SpectrumTable",
+    "channel_spectra",
     "collecting_area_m2",
     "magnitude_for_photons",
     "photons_for",
     "photons_per_frame",
+    "read_spectrum_csv",
+    "sample_weights",
+    "spectral_shape",
     "zero_point_photons_s_m2_um",
 ]
 
@@ -46,7 +61,7 @@ BOLTZMANN_J_K: Final[float] = 1.380649e-23
 NM_PER_UM: Final[float] = 1.0e3
 M_PER_UM: Final[float] = 1.0e-6
 
-MODELS: Final[tuple[str, ...]] = ("equal", "stellar", "blackbody")
+MODELS: Final[tuple[str, ...]] = ("equal", "stellar", "blackbody", "table")
 
 # Magnitudes outside this window are almost certainly a unit or sign mistake (the Sun is
 # -26.7, the faintest Hubble detections ~31); rejecting them catches e.g. a flux passed
@@ -292,6 +307,278 @@ def _blackbody_photon_flux_s_m2(
     return flux
 
 
+@dataclass(frozen=True)
+class SpectrumTable:
+    """A source's photon spectrum read from a table, interpolated linearly.
+
+    Attributes
+    ----------
+    wavelength_nm : numpy.ndarray
+        Strictly increasing wavelengths [nm], > 0.
+    photon_flux : numpy.ndarray
+        Photon spectral flux density at each wavelength, photons per unit wavelength
+        (any unit: only the shape counts, the magnitude sets the level), >= 0.
+    source : str
+        Where it was read from (for messages).
+    """
+
+    wavelength_nm: NDArray[np.float64]
+    photon_flux: NDArray[np.float64]
+    source: str = "table"
+
+    def __post_init__(self) -> None:
+        wl = np.asarray(self.wavelength_nm, dtype=np.float64)
+        flux = np.asarray(self.photon_flux, dtype=np.float64)
+        where = f"{self.source}: "
+        if wl.ndim != 1 or wl.size < 2 or flux.shape != wl.shape:
+            raise ParameterError(
+                "spectrum_csv",
+                f"{where}needs at least two rows of (wavelength_nm, photon_flux) "
+                f"(got {wl.size} wavelengths and {flux.size} fluxes)",
+            )
+        if not np.all(np.isfinite(wl)) or np.any(wl <= 0.0) or np.any(np.diff(wl) <= 0.0):
+            raise ParameterError(
+                "spectrum_csv",
+                f"{where}wavelength_nm must be finite, > 0 and strictly increasing",
+            )
+        if not np.all(np.isfinite(flux)) or np.any(flux < 0.0):
+            bad = int(np.flatnonzero(~(np.isfinite(flux) & (flux >= 0.0)))[0])
+            raise ParameterError(
+                "spectrum_csv",
+                f"{where}photon_flux must be finite and >= 0 (row {bad + 1}: "
+                f"{flux[bad]!r} at {wl[bad]:g} nm)",
+            )
+        if not np.any(flux > 0.0):
+            raise ParameterError("spectrum_csv", f"{where}photon_flux is zero everywhere")
+        object.__setattr__(self, "wavelength_nm", wl)
+        object.__setattr__(self, "photon_flux", flux)
+
+    def __call__(self, wavelength_nm: ArrayLike) -> NDArray[np.float64]:
+        """Photon flux density at ``wavelength_nm`` (linear interpolation; 0 outside)."""
+        return np.interp(
+            np.asarray(wavelength_nm, dtype=np.float64),
+            self.wavelength_nm,
+            self.photon_flux,
+            left=0.0,
+            right=0.0,
+        )
+
+    def integral(self, lower_nm: ArrayLike, upper_nm: ArrayLike) -> NDArray[np.float64]:
+        """Exact integral of the interpolated flux over ``[lower, upper]`` [flux x nm]."""
+        lo = np.atleast_1d(np.asarray(lower_nm, dtype=np.float64))
+        hi = np.atleast_1d(np.asarray(upper_nm, dtype=np.float64))
+        x, y = self.wavelength_nm, self.photon_flux
+        cumulative = np.concatenate(([0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(x))))
+
+        def primitive(t: NDArray[np.float64]) -> NDArray[np.float64]:
+            t = np.clip(t, x[0], x[-1])
+            i = np.clip(np.searchsorted(x, t, side="right") - 1, 0, x.size - 2)
+            dt = t - x[i]
+            slope = (y[i + 1] - y[i]) / (x[i + 1] - x[i])
+            return cumulative[i] + y[i] * dt + 0.5 * slope * dt**2
+
+        return primitive(hi) - primitive(lo)
+
+    def check_covers(self, lower_nm: float, upper_nm: float, what: str) -> None:
+        """Raise ``ParameterError("spectrum_csv")`` unless the table spans the range."""
+        first, last = float(self.wavelength_nm[0]), float(self.wavelength_nm[-1])
+        if lower_nm < first * (1 - 1e-12) or upper_nm > last * (1 + 1e-12):
+            raise ParameterError(
+                "spectrum_csv",
+                f"{self.source}: covers {first:g}-{last:g} nm but {what} spans "
+                f"{lower_nm:g}-{upper_nm:g} nm; extend the table",
+            )
+
+
+def read_spectrum_csv(path: str | Path) -> SpectrumTable:
+    """Read a photon spectrum table: CSV rows ``wavelength_nm, photon_flux``.
+
+    A first row that is not numeric is taken as the header; ``#`` starts a comment
+    line. The flux is photons per unit wavelength (per nm, any scale: the magnitude
+    sets the level); an energy spectrum F_lambda must be multiplied by lambda first.
+
+    Raises
+    ------
+    ParameterError
+        Naming ``spectrum_csv``: missing or unreadable file, a row that is not two
+        numbers, too few rows, unsorted wavelengths, negative or non-finite values.
+    """
+    where = Path(path)
+    try:
+        text = where.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParameterError(
+            "spectrum_csv", f"cannot read {str(where)!r} ({exc.__class__.__name__})"
+        ) from None
+    rows = [
+        row
+        for row in csv.reader(
+            line for line in text.splitlines() if not line.lstrip().startswith("#")
+        )
+        if row and any(cell.strip() for cell in row)
+    ]
+    values = []
+    for number, row in enumerate(rows):
+        try:
+            if len(row) != 2:
+                raise ValueError
+            values.append((float(row[0]), float(row[1])))
+        except ValueError:
+            if number == 0:
+                continue  # the header
+            raise ParameterError(
+                "spectrum_csv",
+                f"{where}: row {number + 1} {row!r} is not two numbers "
+                "(wavelength_nm, photon_flux)",
+            ) from None
+    table = np.array(values, dtype=np.float64).reshape(-1, 2)
+    return SpectrumTable(table[:, 0], table[:, 1], source=str(where))
+
+
+SpectralShape = Callable[[NDArray[np.float64]], NDArray[np.float64]]
+
+
+def spectral_shape(
+    model: str,
+    temperature_k: float | None = None,
+    spectrum: SpectrumTable | None = None,
+) -> SpectralShape | None:
+    """Relative photon spectral density per nm of the source, as a function of nm.
+
+    Parameters
+    ----------
+    model : {"equal", "stellar", "blackbody", "table"}
+        ``"equal"``: None (flat per nm inside each band, the paper's convention);
+        ``"stellar"``: the zero-colour density interpolated log-log between the band
+        zero points (the same interpolation :func:`photons_per_frame` uses);
+        ``"blackbody"``: Planck photon radiance at ``temperature_k``; ``"table"``:
+        ``spectrum``.
+    temperature_k : float, optional
+        Blackbody temperature [K] (``"blackbody"`` only).
+    spectrum : SpectrumTable, optional
+        The table (``"table"`` only).
+
+    Returns
+    -------
+    callable or None
+        ``shape(wavelength_nm) -> density`` (arbitrary scale, >= 0), or None for flat.
+    """
+    if model == "equal":
+        return None
+    if model == "stellar":
+        return lambda wl: _zero_colour_density_s_m2_um(np.asarray(wl) / NM_PER_UM)
+    if model == "blackbody":
+        if temperature_k is None or not temperature_k > 0:
+            raise ParameterError("temperature_k", "is required by model='blackbody'; give it in K")
+        temperature = float(temperature_k)
+        # Relative to the density at 1 um, so the exponent stays representable.
+        offset = float(_log_planck_photon_radiance(np.array([1.0]), temperature)[0])
+        return lambda wl: np.exp(
+            _log_planck_photon_radiance(np.asarray(wl) / NM_PER_UM, temperature) - offset
+        )
+    if model == "table":
+        if spectrum is None:
+            raise ParameterError("spectrum_csv", "is required by model='table'")
+        return spectrum
+    raise ParameterError("model", f"unknown model {model!r}; use one of {', '.join(MODELS)}")
+
+
+#: Gauss-Legendre nodes per sample sub-interval when integrating a spectral shape.
+_NODES_PER_SAMPLE: Final[int] = 8
+
+
+def sample_weights(
+    sampling,  # optics.spectral.SpectralSampling (duck-typed: no import cycle)
+    shape: SpectralShape | None,
+    efficiency: SpectralShape | None = None,
+) -> NDArray[np.float64]:
+    """Share of each band's photons carried by each of its wavelength samples.
+
+    Parameters
+    ----------
+    sampling : SpectralSampling
+        The samples (their sub-intervals ``lower_nm``-``upper_nm`` and rule).
+    shape : callable or None
+        Relative photon spectral density per nm (:func:`spectral_shape`); None: flat.
+    efficiency : callable, optional
+        Extra wavelength-dependent transmission x QE inside the bands (relative); the
+        schema's throughput and QE are constant across a band and cancel here.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n_samples,)`` weights, summing to 1 within each band: the photons of the
+        sample's sub-interval (``midpoint``: the spectrum integrated over it;
+        ``gauss_legendre``: the node's quadrature weight x the density at the node).
+    """
+    lo = np.asarray(sampling.lower_nm, dtype=np.float64)
+    hi = np.asarray(sampling.upper_nm, dtype=np.float64)
+    if shape is None and efficiency is None:
+        raw = hi - lo
+    elif sampling.rule == "gauss_legendre":
+        wl = np.asarray(sampling.wavelengths_nm, dtype=np.float64)
+        density = np.ones_like(wl) if shape is None else np.asarray(shape(wl), dtype=np.float64)
+        if efficiency is not None:
+            density = density * np.asarray(efficiency(wl), dtype=np.float64)
+        raw = (hi - lo) * density
+    elif isinstance(shape, SpectrumTable) and efficiency is None:
+        raw = shape.integral(lo, hi)
+    else:
+        x, w = np.polynomial.legendre.leggauss(_NODES_PER_SAMPLE)
+        half, mid = 0.5 * (hi - lo), 0.5 * (hi + lo)
+        nodes = mid[:, None] + half[:, None] * x[None, :]
+        density = np.ones_like(nodes) if shape is None else np.asarray(shape(nodes))
+        if efficiency is not None:
+            density = density * np.asarray(efficiency(nodes))
+        raw = half * (density @ w)
+    return sampling.with_weights(raw).weights
+
+
+def channel_spectra(
+    sampling,  # optics.spectral.SpectralSampling
+    shape: SpectralShape | None,
+    cells_per_sample: int = 8,
+) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]]:
+    """True-wavelength distribution of each sample's photons, as piecewise-flat cells.
+
+    Parameters
+    ----------
+    sampling : SpectralSampling
+        The samples.
+    shape : callable or None
+        Relative photon spectral density per nm; None: flat (one cell per sample).
+    cells_per_sample : int
+        Equal cells per sub-interval when the spectrum is not flat.
+
+    Returns
+    -------
+    edges : list of numpy.ndarray
+        Per sample, cell edges [nm] spanning its sub-interval.
+    weights : list of numpy.ndarray
+        Per sample, photon fraction of each cell (sum 1).
+    """
+    edges, weights = [], []
+    for lo, hi in zip(sampling.lower_nm, sampling.upper_nm, strict=True):
+        if shape is None:
+            edges.append(np.array([lo, hi], dtype=np.float64))
+            weights.append(np.ones(1))
+            continue
+        cell = lo + (hi - lo) * np.arange(cells_per_sample + 1) / cells_per_sample
+        cell[-1] = hi
+        if isinstance(shape, SpectrumTable):
+            content = shape.integral(cell[:-1], cell[1:])
+        else:
+            x, w = np.polynomial.legendre.leggauss(4)
+            half, mid = 0.5 * np.diff(cell), 0.5 * (cell[1:] + cell[:-1])
+            content = half * (np.asarray(shape(mid[:, None] + half[:, None] * x)) @ w)
+        total = content.sum()
+        edges.append(cell)
+        weights.append(
+            content / total if total > 0 else np.full(cells_per_sample, 1.0 / cells_per_sample)
+        )
+    return edges, weights
+
+
 def photons_per_frame(
     magnitude: float,
     band_wavelengths_nm: ArrayLike,
@@ -304,6 +591,7 @@ def photons_per_frame(
     throughput: ArrayLike = 1.0,
     temperature_k: float | None = None,
     reference_band: str = "V",
+    spectrum: SpectrumTable | None = None,
 ) -> NDArray[np.float64]:
     """Mean photons per frame reaching the WFS in each spectral band.
 
@@ -326,6 +614,8 @@ def photons_per_frame(
         points (valid from U, 0.36 um, to K, 2.22 um), times the band width.
         ``"blackbody"``: Planck photon spectrum at ``temperature_k``, integrated across
         each band, normalised so that its ``reference_band`` magnitude is ``magnitude``.
+        ``"table"``: ``spectrum`` integrated across each band, normalised the same way
+        (the table must cover the bands and the reference band).
     diameter_m : float
         Telescope diameter in m, > 0.
     central_obstruction : float, optional
@@ -339,7 +629,9 @@ def photons_per_frame(
         Blackbody temperature in K, > 0; required by ``"blackbody"`` and rejected by the
         other models.
     reference_band : str, optional
-        Band of ``magnitude`` for ``"equal"`` and ``"blackbody"`` (default V).
+        Band of ``magnitude`` for ``"equal"``, ``"blackbody"`` and ``"table"`` (default V).
+    spectrum : SpectrumTable, optional
+        The source's photon spectrum; required by ``"table"`` and rejected otherwise.
 
     Returns
     -------
@@ -382,6 +674,10 @@ def photons_per_frame(
         raise ParameterError(
             "temperature_k", f"is only used by model='blackbody' (model={model!r})"
         )
+    if model == "table" and spectrum is None:
+        raise ParameterError("spectrum_csv", "is required by model='table'; give a CSV file")
+    if model != "table" and spectrum is not None:
+        raise ParameterError("spectrum_csv", f"is only used by model='table' (model={model!r})")
 
     area_s = collecting_area_m2(diameter, obstruction) * frame_time
     if model == "equal":
@@ -406,11 +702,50 @@ def photons_per_frame(
                 "for model='stellar' (no extrapolation beyond the U and K zero points)",
             )
         flux = _zero_colour_density_s_m2_um(centres_um) * widths_um * 10.0 ** (-0.4 * magnitude)
+    elif model == "table":
+        assert spectrum is not None  # checked above; narrows the type
+        flux = _table_photon_flux_s_m2(magnitude, centres_nm, widths_nm, spectrum, reference_band)
     else:
         flux = _blackbody_photon_flux_s_m2(
             magnitude, centres_um, widths_um, temperature, reference_band
         )
     return flux * area_s * transmission
+
+
+def _table_photon_flux_s_m2(
+    magnitude: float,
+    centres_nm: NDArray[np.float64],
+    widths_nm: NDArray[np.float64],
+    spectrum: SpectrumTable,
+    reference_band: str,
+) -> NDArray[np.float64]:
+    """Photons s^-1 m^-2 per band of a tabulated spectrum normalised in ``reference_band``."""
+    lower, upper = centres_nm - 0.5 * widths_nm, centres_nm + 0.5 * widths_nm
+    spectrum.check_covers(float(lower.min()), float(upper.max()), "wfs.wavelengths_nm")
+    ref_centre_um, ref_width_um = STANDARD_BANDS[reference_band]
+    ref_lo = (ref_centre_um - 0.5 * ref_width_um) * NM_PER_UM
+    ref_hi = (ref_centre_um + 0.5 * ref_width_um) * NM_PER_UM
+    first, last = float(spectrum.wavelength_nm[0]), float(spectrum.wavelength_nm[-1])
+    if ref_lo < first or ref_hi > last:
+        inside = [
+            band
+            for band, (c, w) in STANDARD_BANDS.items()
+            if (c - 0.5 * w) * NM_PER_UM >= first and (c + 0.5 * w) * NM_PER_UM <= last
+        ]
+        raise ParameterError(
+            "reference_band",
+            f"{reference_band} ({ref_lo:g}-{ref_hi:g} nm) lies outside the spectrum table "
+            f"({first:g}-{last:g} nm); use a band it covers ({', '.join(inside) or 'none'}) "
+            "or extend the table",
+        )
+    reference = float(spectrum.integral(ref_lo, ref_hi)[0])
+    if not reference > 0:
+        raise ParameterError(
+            "spectrum_csv", f"{spectrum.source}: no flux in the reference band {reference_band}"
+        )
+    return _reference_photon_flux_s_m2(magnitude, reference_band) * (
+        spectrum.integral(lower, upper) / reference
+    )
 
 
 def magnitude_for_photons(
@@ -489,6 +824,7 @@ def photons_for(config: SimulationConfig) -> np.ndarray:
     if phot.photons_per_frame is not None:
         return np.array(phot.photons_per_frame, dtype=float)
     try:
+        spectrum = source_spectrum_table(config)
         return photons_per_frame(
             phot.magnitude,
             config.wfs.wavelengths_nm,
@@ -500,6 +836,77 @@ def photons_for(config: SimulationConfig) -> np.ndarray:
             throughput=phot.throughput,
             temperature_k=phot.temperature_k,
             reference_band=phot.reference_band,
+            spectrum=spectrum,
         )
+    except ParameterError as exc:
+        raise ConfigError(f"photometry.{exc.parameter}", exc.reason) from None
+
+
+def source_spectrum_table(config: SimulationConfig) -> SpectrumTable | None:
+    """The ``photometry.spectrum_csv`` table of a ``model: table`` configuration, or None.
+
+    Raises
+    ------
+    ConfigError
+        ``photometry.spectrum_csv`` given without ``model: table`` or missing with it,
+        unreadable, or with bad values.
+    """
+    phot = config.photometry
+    path = getattr(phot, "spectrum_csv", None)
+    if phot.model != "table":
+        if path is not None:
+            raise ConfigError(
+                "photometry.spectrum_csv",
+                f"is used only by photometry.model: table (model is {phot.model!r}): "
+                "remove it or set model: table",
+            )
+        return None
+    if path is None:
+        raise ConfigError(
+            "photometry.spectrum_csv",
+            "is required by photometry.model: table; give a CSV of wavelength_nm, photon_flux",
+        )
+    try:
+        return read_spectrum_csv(path)
+    except ParameterError as exc:
+        raise ConfigError(f"photometry.{exc.parameter}", exc.reason) from None
+
+
+def spectral_sampling_for(config: SimulationConfig):
+    """The wavelength samples of a configuration's bands, weighted by its source spectrum.
+
+    ``wfs.spectral_samples`` samples per band (``midpoint`` rule) over ``centre -+
+    width / 2`` (``wfs.bandwidths_nm``, default 10 % of the centre), each carrying the
+    photons of its sub-interval (:func:`sample_weights` of :func:`spectral_shape`).
+
+    Returns
+    -------
+    SpectralSampling or None
+        None when every band has one sample (the band-centre model).
+
+    Raises
+    ------
+    ConfigError
+        Naming the ``photometry`` key the spectrum refuses.
+    """
+    from soapy_pwfs.optics.spectral import SpectralSampling
+
+    counts = tuple(getattr(config.wfs, "spectral_samples", None) or (1,))
+    if max(counts) == 1:
+        return None
+    widths = band_widths_nm(config)
+    sampling = SpectralSampling.from_bands(config.wfs.wavelengths_nm, widths, counts)
+    return sampling.with_weights(sample_weights(sampling, source_shape(config)))
+
+
+def source_shape(config: SimulationConfig) -> SpectralShape | None:
+    """:func:`spectral_shape` of a configuration's ``photometry`` section.
+
+    A ``photometry.photons_per_frame`` override keeps the model's shape inside the
+    bands (it sets the totals only).
+    """
+    phot = config.photometry
+    try:
+        return spectral_shape(phot.model, phot.temperature_k, source_spectrum_table(config))
     except ParameterError as exc:
         raise ConfigError(f"photometry.{exc.parameter}", exc.reason) from None

@@ -303,10 +303,12 @@ def test_stream_band_histogram_matches_confusion():
     frac = np.bincount(plist["band"], minlength=4) / plist.size
     p = det.confusion_matrix[1]
     assert np.all(np.abs(frac - p) < 5.0 * np.sqrt(p * (1 - p) / plist.size) + 1e-12)
-    # Measured wavelengths lie inside the bin they were assigned to.
+    # Measured wavelengths lie inside the bin they were assigned to; the true one is
+    # the band's (monochromatic) centre.
     edges = det.band_edges_nm
-    wl, b = plist["wavelength_nm"], plist["band"]
+    wl, b = plist["measured_wavelength_nm"], plist["band"]
     assert np.all((wl >= edges[b]) & (wl <= edges[b + 1]))
+    assert np.all(plist["wavelength_nm"] == BANDS[1])
 
 
 def test_stream_frame_roundtrip_mean():

@@ -11,6 +11,7 @@ import pytest
 from soapy_pwfs.photometry import (
     MODELS,
     STANDARD_BANDS,
+    SpectrumTable,
     collecting_area_m2,
     magnitude_for_photons,
     photons_per_frame,
@@ -29,7 +30,10 @@ C_M_S = 299_792_458.0
 K_J_K = 1.380649e-23
 
 
-def _model_kwargs(model: str) -> dict[str, float]:
+def _model_kwargs(model: str) -> dict:
+    if model == "table":
+        wl = np.linspace(300.0, 2500.0, 45)
+        return {"spectrum": SpectrumTable(wl, 1.0 + 0.5 * np.sin(wl / 300.0))}
     return {"temperature_k": 6000.0} if model == "blackbody" else {}
 
 

@@ -369,6 +369,20 @@ def _field_default(f: dataclasses.Field) -> Any:
     return dataclasses.MISSING
 
 
+def _is_default(f: dataclasses.Field, value: Any) -> bool:
+    """``value`` is the field's default, or (``per_band``) its one value repeated per band."""
+    default = _field_default(f)
+    if value == default:
+        return True
+    return bool(
+        f.metadata.get("per_band")
+        and isinstance(value, tuple)
+        and isinstance(default, tuple)
+        and len(default) == 1
+        and all(v == default[0] for v in value)
+    )
+
+
 def fingerprint_dict(config: Any) -> Any:
     """The canonical form a run's fingerprint hashes: :func:`config_to_dict` without
     the keys added after the first campaign (``since`` in the schema) that hold their
@@ -381,7 +395,7 @@ def fingerprint_dict(config: Any) -> Any:
         out = {}
         for f in dataclasses.fields(config):
             value = getattr(config, f.name)
-            if f.metadata.get("since") and value == _field_default(f):
+            if f.metadata.get("since") and _is_default(f, value):
                 continue
             out[f.name] = fingerprint_dict(value)
         return out

@@ -152,6 +152,18 @@ class WFSConfig:
         "",
         choices=("separable", "shifted_mask", "direct"),
     )
+    spectral_samples: tuple[int, ...] = spec(
+        (1,),
+        "Wavelength samples inside each band (one for all bands or one per band): each a "
+        "monochromatic pyramid at the centre of one of K equal sub-intervals of the band "
+        "(its own phase, modulation radius, points, dispersion offset), weighted by the "
+        "source spectrum. 1: the band centre only (docs/broadband.md for how many a band "
+        "needs).",
+        "",
+        ge=1,
+        per_band=True,
+        since=2,
+    )
 
 
 @dataclass(frozen=True)
@@ -191,14 +203,23 @@ class PhotometryConfig:
     magnitude: float = spec(8.0, "Guide star magnitude.", "mag", ge=-30, le=35)
     model: str = spec(
         "equal",
-        "equal: same flux in every band (the paper); stellar: zero-colour star; "
-        "blackbody: Planck spectrum at temperature_k.",
+        "equal: same flux in every band, flat per nm inside it (the paper); stellar: "
+        "zero-colour star; blackbody: Planck spectrum at temperature_k; table: the "
+        "spectrum of spectrum_csv, normalised in reference_band.",
         "",
-        choices=("equal", "stellar", "blackbody"),
+        choices=("equal", "stellar", "blackbody", "table"),
     )
     reference_band: str = spec("V", "Standard band that sets the flux of the equal model.", "")
     temperature_k: float | None = spec(
         None, "Blackbody temperature (blackbody model only).", "K", gt=0
+    )
+    spectrum_csv: str | None = spec(
+        None,
+        "Source photon spectrum for model: table, a CSV of wavelength_nm, photon_flux "
+        "(photons per unit wavelength, any scale; header row optional), relative to the "
+        "working directory; interpolated linearly, it must cover the bands and "
+        "reference_band.",
+        since=2,
     )
     throughput: float = spec(1.0, "Telescope + WFS optics transmission.", "", gt=0, le=1)
     photons_per_frame: tuple[float, ...] | None = spec(
@@ -389,8 +410,9 @@ class FrameBuilderConfig:
     )
     photon_table_path: str | None = spec(
         None,
-        "Write every detected photon to this NPZ file, relative to the working directory "
-        "(format: docs/photon_stream.md).",
+        "Write every detected photon (true and measured wavelength) to this file, relative "
+        "to the working directory: .npz, or .h5/.hdf5 in the MKIDPipeline photon-table "
+        "layout (needs h5py; format: docs/photon_stream.md).",
     )
     fixed_count: FixedCountConfig = section(FixedCountConfig, "fixed_count settings.")
     sub_modulation: SubModulationConfig = section(SubModulationConfig, "sub_modulation settings.")

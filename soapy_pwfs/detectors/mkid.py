@@ -18,6 +18,11 @@ Two models are offered:
   arrival times quantised to the read-out sample period and memory bounded by
   cutting bright slices into chunks.
 
+The detector's input is one image per *channel*: a band (its light at the band
+centre, the default) or, with :class:`~soapy_pwfs.detectors.energy.SpectralChannels`,
+each wavelength sample of each band, whose photons have true wavelengths spread over
+the sample's sub-interval; its output is one image per measured bin (band).
+
 Wavelengths are in nm, times in s (dead time in us at the constructor), rates in
 counts per second per pixel, counts in photons (detected events) per pixel per frame.
 """
@@ -26,38 +31,44 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Literal
 
 import numba
 import numpy as np
-from scipy.special import ndtr
+
+from soapy_pwfs.detectors.energy import (
+    _FWHM_PER_SIGMA,
+    HC_EV_NM,
+    ResolutionScaling,
+    SpectralChannels,
+    _bin_probabilities,
+    _check_positive_finite,
+    _check_resolving_power,
+    _check_scaling,
+    broadband_bin_edges,
+    channel_confusion_matrix,
+    measure_wavelengths,
+    resolving_power_at,
+)
 
 __all__ = [
     "HC_EV_NM",
     "PHOTON_DTYPE",
     "MKIDDetector",
     "PhotonStream",
+    "SpectralChannels",
     "band_confusion_matrix",
+    "broadband_bin_edges",
     "dead_time_loss",
     "default_band_edges",
     "frame_from_photon_list",
+    "modulated_dead_time_counts",
     "resolving_power_at",
 ]
 
-#: Planck constant times speed of light, in eV nm (CODATA 2018, exact).
-HC_EV_NM = 1239.8419843320026
 
-#: FWHM / sigma for a Gaussian.
-_FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))
-
-ResolutionScaling = Literal["constant_energy_width", "constant_R", "fano"]
-_SCALING_EXPONENT: dict[str, float] = {
-    "constant_energy_width": 1.0,
-    "constant_R": 0.0,
-    "fano": 0.5,
-}
-
-#: Record layout returned by :meth:`MKIDDetector.photon_list`.
+#: Record layout returned by :meth:`MKIDDetector.photon_list`: ``band`` is the measured
+#: bin, ``wavelength_nm`` the photon's true wavelength (NaN for a dark or hot-pixel
+#: event, which is no photon) and ``measured_wavelength_nm`` what the MKID reads.
 PHOTON_DTYPE = np.dtype(
     [
         ("time_s", np.float64),
@@ -65,18 +76,12 @@ PHOTON_DTYPE = np.dtype(
         ("x", np.int32),
         ("band", np.int32),
         ("wavelength_nm", np.float64),
+        ("measured_wavelength_nm", np.float64),
     ]
 )
 
 
 # --------------------------------------------------------------------------- helpers
-
-
-def _check_positive_finite(value: float, name: str, hint: str = "") -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value > 0.0):
-        raise ValueError(f"{name} must be a finite number > 0 (got {value!r}){hint}")
-    return value
 
 
 def _check_non_negative_finite(value: float, name: str, hint: str = "") -> float:
@@ -101,25 +106,6 @@ def _check_band_wavelengths(band_wavelengths_nm: Sequence[float]) -> np.ndarray:
             f"(got {wl.tolist()}); sort them from blue to red"
         )
     return wl
-
-
-def _check_resolving_power(resolving_power: float) -> float:
-    r0 = float(resolving_power)
-    if math.isnan(r0) or r0 <= 0.0:
-        raise ValueError(
-            f"resolving_power must be > 0 (got {r0!r}); use inf for perfect energy resolution"
-        )
-    return r0
-
-
-def _check_scaling(resolution_scaling: str) -> float:
-    try:
-        return _SCALING_EXPONENT[resolution_scaling]
-    except KeyError:
-        raise ValueError(
-            f"resolution_scaling must be one of {sorted(_SCALING_EXPONENT)} "
-            f"(got {resolution_scaling!r})"
-        ) from None
 
 
 def _check_rng(rng: object, name: str = "rng") -> np.random.Generator:
@@ -173,43 +159,6 @@ def _check_band_edges(band_edges_nm: Sequence[float] | None, wl: np.ndarray) -> 
             "centre i and edge i+1 above it"
         )
     return edges
-
-
-def resolving_power_at(
-    wavelength_nm: float | np.ndarray,
-    resolving_power: float,
-    reference_wavelength_nm: float = 1000.0,
-    resolution_scaling: ResolutionScaling = "constant_energy_width",
-) -> np.ndarray:
-    """Energy resolving power R = E / dE(FWHM) at the given wavelengths.
-
-    Parameters
-    ----------
-    wavelength_nm : float or numpy.ndarray
-        Wavelengths [nm], > 0.
-    resolving_power : float
-        R0, the resolving power at ``reference_wavelength_nm`` [dimensionless], > 0;
-        ``inf`` for perfect energy resolution.
-    reference_wavelength_nm : float
-        Wavelength at which R = R0 [nm].
-    resolution_scaling : {"constant_energy_width", "constant_R", "fano"}
-        ``constant_energy_width``: R = R0 lambda_ref / lambda (the FWHM in energy is
-        the same at every wavelength, the Mazin-lab convention);
-        ``constant_R``: R = R0;
-        ``fano``: R = R0 (lambda_ref / lambda)**0.5 (Fano-limited, R ~ sqrt(E)).
-
-    Returns
-    -------
-    numpy.ndarray
-        R at each wavelength [dimensionless], same shape as ``wavelength_nm``.
-    """
-    r0 = _check_resolving_power(resolving_power)
-    lam_ref = _check_positive_finite(reference_wavelength_nm, "reference_wavelength_nm")
-    exponent = _check_scaling(resolution_scaling)
-    lam = np.asarray(wavelength_nm, dtype=np.float64)
-    if np.any(~(lam > 0.0)):
-        raise ValueError(f"wavelength_nm must be > 0 nm (got {lam.tolist()})")
-    return r0 * (lam_ref / lam) ** exponent
 
 
 def band_confusion_matrix(
@@ -301,30 +250,6 @@ def _check_band_widths(band_widths_nm: Sequence[float] | None, wl: np.ndarray) -
     return widths
 
 
-def _bin_probabilities(
-    lam_true_nm: np.ndarray,
-    edges: np.ndarray,
-    resolving_power: float,
-    reference_wavelength_nm: float,
-    resolution_scaling: ResolutionScaling,
-) -> np.ndarray:
-    """P(measured in bin j | true wavelength), ``(n_wavelengths, n_bins)``."""
-    r = resolving_power_at(
-        lam_true_nm, resolving_power, reference_wavelength_nm, resolution_scaling
-    )
-    with np.errstate(divide="ignore"):
-        e_edges = HC_EV_NM / edges  # descending; lambda = 0 -> +inf energy
-    if math.isinf(edges[-1]):
-        # The reddest bin takes every measured energy below its upper edge,
-        # including the unphysical E <= 0 tail of the Gaussian, so rows sum to 1.
-        e_edges[-1] = -np.inf
-    e_true = HC_EV_NM / lam_true_nm
-    sigma = e_true / (r * _FWHM_PER_SIGMA)
-    cdf = ndtr((e_edges[None, :] - e_true[:, None]) / sigma[:, None])
-    # Bin j spans energies (e_edges[j+1], e_edges[j]].
-    return cdf[:, :-1] - cdf[:, 1:]
-
-
 #: Fractions of a band this small are round-off of band ends placed on bin edges.
 _FRACTION_ROUND_OFF = 1e-9
 #: Gauss-Legendre nodes per panel of the in-band wavelength integral.
@@ -385,6 +310,73 @@ def dead_time_loss(rate_hz: float | np.ndarray, dead_time_s: float) -> np.ndarra
     return n / (1.0 + n * tau)
 
 
+def modulated_dead_time_counts(
+    point_counts: np.ndarray,
+    point_channel: np.ndarray,
+    slice_points: np.ndarray,
+    slice_fraction: np.ndarray,
+    frame_time_s: float,
+    dead_time_s: float,
+) -> np.ndarray:
+    """Detected registered photons of each channel when the light is modulated.
+
+    A non-paralyzable counter keeps ``1 / (1 + n tau)`` of a *constant* rate ``n``;
+    under modulation a pixel's rate changes through the cycle (the PSF sweeps the
+    pyramid faces, so each pupil image is bright for part of the cycle), and since
+    the loss grows faster than the rate, the cycle-mean rate under-counts it. The
+    cycle is cut into time slices during which every channel shows one modulation
+    point (piecewise-constant light, as the photon stream with one point per
+    sub-step); the loss is applied slice by slice to the pixel's total rate and the
+    slices are summed. Quasi-static within a slice (slices longer than ``tau``);
+    checked against the photon stream (tests/test_dead_time_modulated.py).
+
+    Parameters
+    ----------
+    point_counts : numpy.ndarray
+        ``(n_points, y, x)`` registered photons (after QE) per frame of each point of
+        each channel *if that point lasted the whole frame*.
+    point_channel : numpy.ndarray
+        ``(n_points,)`` channel of each point.
+    slice_points : numpy.ndarray
+        ``(n_slices, n_channels)`` point (row of ``point_counts``) each channel shows
+        during each slice.
+    slice_fraction : numpy.ndarray
+        ``(n_slices,)`` duration of each slice / frame time, summing to 1.
+    frame_time_s, dead_time_s : float
+        Frame time and dead time [s].
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n_channels, y, x)`` detected registered photons per frame of each channel
+        (before the energy binning).
+    """
+    from scipy.sparse import csr_matrix
+
+    tau = _check_non_negative_finite(dead_time_s, "dead_time_s")
+    frame = _check_positive_finite(frame_time_s, "frame_time_s")
+    counts = np.asarray(point_counts, dtype=np.float64)
+    channel = np.asarray(point_channel, dtype=np.int64)
+    fraction = np.asarray(slice_fraction, dtype=np.float64)
+    points = np.asarray(slice_points, dtype=np.int64)
+    n_slices, n_channels = points.shape
+    n_points = counts.shape[0]
+    flat = counts.reshape(n_points, -1)
+    # shows[s, p] = 1 when point p is lit during slice s (one point per channel).
+    shows = csr_matrix(
+        (np.ones(points.size), (np.repeat(np.arange(n_slices), n_channels), points.ravel())),
+        shape=(n_slices, n_points),
+    )
+    rate = np.asarray(shows @ flat) / frame  # (slice, pixel): total registered rate
+    live = fraction[:, None] / (1.0 + rate * tau)
+    # Each point's photons are kept in the share of the frame it is lit, times the
+    # live fraction of those slices.
+    kept = np.asarray(shows.T @ live)  # (point, pixel)
+    out = np.zeros((n_channels, flat.shape[1]))
+    np.add.at(out, channel, flat * kept)
+    return out.reshape(n_channels, *counts.shape[1:])
+
+
 def frame_from_photon_list(
     photon_list: np.ndarray, shape: tuple[int, int], n_bands: int
 ) -> np.ndarray:
@@ -426,6 +418,25 @@ def frame_from_photon_list(
     return counts.reshape(n_bands, ny, nx).astype(np.float64)
 
 
+def _check_channels(
+    channels: SpectralChannels | None, n_bands: int, band_widths_nm: Sequence[float] | None
+) -> SpectralChannels | None:
+    if channels is None:
+        return None
+    if not isinstance(channels, SpectralChannels):
+        raise TypeError(f"channels must be a SpectralChannels (got {type(channels).__name__})")
+    if band_widths_nm is not None:
+        raise ValueError(
+            "give band_widths_nm or channels, not both: channels carry the true spectrum"
+        )
+    if channels.n_bands != n_bands or np.any(np.bincount(channels.band) == 0):
+        raise ValueError(
+            f"channels must cover every one of the {n_bands} bands with >= 1 channel "
+            f"(got bands {np.unique(channels.band).tolist()})"
+        )
+    return channels
+
+
 # --------------------------------------------------------------------------- detector
 
 
@@ -455,6 +466,13 @@ class MKIDDetector:
         Full width of each band's true spectrum [nm] (flat per nm), one per band;
         photons near a bin edge are then misassigned, see
         :func:`band_confusion_matrix`. ``None``: monochromatic bands at their centres.
+    channels : SpectralChannels or None
+        The input channels (wavelength samples of the bands) and their true spectra:
+        the input photons are then ``(channel, y, x)``, each photon gets a true
+        wavelength drawn from its channel's cells and a measured one with R, and the
+        confusion is per channel (:func:`~soapy_pwfs.detectors.energy.channel_confusion_matrix`).
+        Default bin edges: :func:`~soapy_pwfs.detectors.energy.broadband_bin_edges`
+        of the bands' ranges. Excludes ``band_widths_nm``. None: one channel per band.
     dead_time_us : float
         Non-paralyzable dead time after each detected photon [us], >= 0; default 0
         (the ideal counter, as ``detector.dead_time_us``; measured arrays: ~10).
@@ -479,7 +497,14 @@ class MKIDDetector:
     hot_mask : numpy.ndarray
         ``(ny, nx)`` bool, True for hot pixels (always alive).
     confusion_matrix : numpy.ndarray
-        ``(n_true_band, n_measured_band)``, see :func:`band_confusion_matrix`.
+        ``(n_input_channels, n_measured_band)``: P(measured bin | input channel), see
+        :func:`band_confusion_matrix` (channels = bands) and
+        :func:`~soapy_pwfs.detectors.energy.channel_confusion_matrix`.
+    band_confusion : numpy.ndarray
+        ``(n_true_band, n_measured_band)``: the band-confusion matrix (rows = true
+        band; with channels, each row is the photon-weighted mean of its channels').
+    n_input_channels : int
+        Channels of the input photons (the bands, or all samples).
     resolving_power_per_band : numpy.ndarray
         R at each band centre [dimensionless].
     band_edges_nm : numpy.ndarray
@@ -509,6 +534,7 @@ class MKIDDetector:
         resolution_scaling: ResolutionScaling = "constant_energy_width",
         band_edges_nm: Sequence[float] | None = None,
         band_widths_nm: Sequence[float] | None = None,
+        channels: SpectralChannels | None = None,
         dead_time_us: float = 0.0,
         pixel_yield: float = 1.0,
         quantum_efficiency: float | Sequence[float] = 1.0,
@@ -530,6 +556,9 @@ class MKIDDetector:
         )
         _check_scaling(resolution_scaling)
         self.resolution_scaling = resolution_scaling
+        self.channels = _check_channels(channels, nb, band_widths_nm)
+        if self.channels is not None and band_edges_nm is None:
+            band_edges_nm = broadband_bin_edges(*self.channels.band_ranges_nm())
         self.band_edges_nm = _check_band_edges(band_edges_nm, self.band_wavelengths_nm)
         self.band_widths_nm = _check_band_widths(band_widths_nm, self.band_wavelengths_nm)
         self.dead_time_s = (
@@ -559,6 +588,12 @@ class MKIDDetector:
                 "detection probability, not a percentage"
             )
         self.quantum_efficiency = qe
+        if self.channels is None:
+            self.n_input_channels: int = nb
+            self._input_qe = qe
+        else:
+            self.n_input_channels = self.channels.n_channels
+            self._input_qe = qe[self.channels.band]
 
         hot_pixel_fraction = float(hot_pixel_fraction)
         if not (0.0 <= hot_pixel_fraction <= 1.0):
@@ -581,6 +616,9 @@ class MKIDDetector:
             self.reference_wavelength_nm,
             resolution_scaling,
         )
+        if self.channels is not None:
+            self._set_channel_confusion()
+            return
         self.confusion_matrix: np.ndarray = band_confusion_matrix(
             self.band_wavelengths_nm,
             self.band_edges_nm,
@@ -589,6 +627,7 @@ class MKIDDetector:
             resolution_scaling,
             self.band_widths_nm,
         )
+        self.band_confusion = self.confusion_matrix
         self._bands_in_own_bins = self.band_widths_nm is None or np.array_equal(
             band_confusion_matrix(
                 self.band_wavelengths_nm, self.band_edges_nm, math.inf, 1000.0, "constant_R",
@@ -597,13 +636,34 @@ class MKIDDetector:
             np.eye(nb),
         )  # fmt: skip
 
+    def _set_channel_confusion(self) -> None:
+        """Per-channel confusion, the band confusion it implies, and whether every
+        channel's light lies in its own band's bin (then R = inf needs no binning)."""
+        ch = self.channels
+        assert ch is not None
+        self.confusion_matrix = channel_confusion_matrix(
+            ch,
+            self.band_edges_nm,
+            self.resolving_power,
+            self.reference_wavelength_nm,
+            self.resolution_scaling,
+        )
+        self.band_confusion = np.zeros((ch.n_bands, self.n_output_bands))
+        np.add.at(self.band_confusion, ch.band, ch.weights[:, None] * self.confusion_matrix)
+        own = channel_confusion_matrix(ch, self.band_edges_nm)
+        self._bands_in_own_bins = bool(
+            np.all(own[np.arange(ch.n_channels), ch.band] > 1.0 - _FRACTION_ROUND_OFF)
+        )
+
     # ------------------------------------------------------------------ frame model
 
     def _check_photons(self, photons: np.ndarray) -> np.ndarray:
         p = np.asarray(photons, dtype=np.float64)
-        expected = (self.n_output_bands, *self.shape)
+        expected = (self.n_input_channels, *self.shape)
         if p.shape != expected:
-            raise ValueError(f"photons must have shape (band, y, x) = {expected} (got {p.shape})")
+            raise ValueError(
+                f"photons must have shape (channel, y, x) = {expected} (got {p.shape})"
+            )
         if not np.all(np.isfinite(p)) or np.any(p < 0.0):
             raise ValueError("photons must be finite and >= 0 (mean photons per pixel per frame)")
         return p
@@ -628,13 +688,89 @@ class MKIDDetector:
             band.
         """
         p = self._check_photons(photons)
-        registered = self.quantum_efficiency[:, None, None] * p
+        registered = self._input_qe[:, None, None] * p
         measured = np.tensordot(self.confusion_matrix, registered, axes=([0], [0]))
         if self.dead_time_s > 0.0:
             rate = registered.sum(axis=0) / self.frame_time_s
             measured = measured / (1.0 + rate * self.dead_time_s)
         measured = measured + self._false_counts_per_band()
         return measured * self.alive_mask
+
+    def expected_counts_modulated(
+        self,
+        point_photons: np.ndarray,
+        point_channel: np.ndarray,
+        slice_points: np.ndarray,
+        slice_fraction: np.ndarray,
+    ) -> np.ndarray:
+        """Mean detected counts per frame with the dead time applied point by point.
+
+        The frame model of a modulated sensor: the dead-time loss follows the
+        instantaneous rate of each pixel through the modulation cycle
+        (:func:`modulated_dead_time_counts`); without dead time it equals
+        :meth:`expected_counts` of the cycle-mean photons.
+
+        Parameters
+        ----------
+        point_photons : numpy.ndarray
+            ``(n_points, y, x)`` mean photons per frame arriving from each modulation
+            point of each channel *if it lasted the whole frame* (its image times the
+            channel's photons; the mean over a channel's points is the channel's
+            cycle image).
+        point_channel : numpy.ndarray
+            ``(n_points,)`` channel of each point.
+        slice_points, slice_fraction : numpy.ndarray
+            The modulation's time slices: the point each channel shows in each slice
+            and the slice durations / frame time
+            (:func:`~soapy_pwfs.optics.submodulation.modulation_slices`).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(band, y, x)`` mean detected counts per pixel per frame (measured band).
+        """
+        points = np.asarray(point_photons, dtype=np.float64)
+        channel = np.asarray(point_channel, dtype=np.int64)
+        if points.ndim != 3 or points.shape[1:] != self.shape or channel.shape != points.shape[:1]:
+            raise ValueError(
+                f"point_photons must be (point, {self.shape[0]}, {self.shape[1]}) with one "
+                f"channel per point (got {points.shape} and {channel.shape})"
+            )
+        if channel.size and (channel.min() < 0 or channel.max() >= self.n_input_channels):
+            raise ValueError(f"point_channel must index the {self.n_input_channels} channels")
+        registered = self._input_qe[channel][:, None, None] * points
+        if self.dead_time_s > 0.0:
+            detected = modulated_dead_time_counts(
+                registered,
+                channel,
+                slice_points,
+                slice_fraction,
+                self.frame_time_s,
+                self.dead_time_s,
+            )
+        else:
+            # Without dead time each point counts for its channel's share of the cycle.
+            counts = np.bincount(channel, minlength=self.n_input_channels)[channel]
+            detected = np.zeros((self.n_input_channels, *self.shape))
+            np.add.at(detected, channel, registered / counts[:, None, None])
+        measured = np.tensordot(self.confusion_matrix, detected, axes=([0], [0]))
+        measured = measured + self._false_counts_per_band()
+        return measured * self.alive_mask
+
+    def detect_modulated(
+        self,
+        point_photons: np.ndarray,
+        point_channel: np.ndarray,
+        slice_points: np.ndarray,
+        slice_fraction: np.ndarray,
+        rng: np.random.Generator,
+    ) -> np.ndarray:
+        """One Poisson frame around :meth:`expected_counts_modulated`."""
+        rng = _check_rng(rng)
+        mean = self.expected_counts_modulated(
+            point_photons, point_channel, slice_points, slice_fraction
+        )
+        return rng.poisson(mean).astype(np.float64)
 
     def detect(self, photons: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One Poisson frame of detected counts.
@@ -696,7 +832,7 @@ class MKIDDetector:
         ny, nx = self.shape
         npix = ny * nx
 
-        mean = self.quantum_efficiency[:, None, None] * p * self.alive_mask
+        mean = self._input_qe[:, None, None] * p * self.alive_mask
         n_per = rng.poisson(mean).ravel()
         idx = np.repeat(np.arange(n_per.size), n_per)
         true_band = idx // npix
@@ -707,10 +843,10 @@ class MKIDDetector:
             keep = _non_paralyzable_keep(pix, t_local, self.dead_time_s, self.frame_time_s)
             true_band, pix, t_local = true_band[keep], pix[keep], t_local[keep]
 
-        wl_meas, band_meas = self._measure_wavelength(true_band, rng)
+        wl_true, wl_meas, band_meas = self._measure_wavelength(true_band, rng)
         ok = band_meas >= 0
         true_band, pix, t_local = true_band[ok], pix[ok], t_local[ok]
-        wl_meas, band_meas = wl_meas[ok], band_meas[ok]
+        wl_true, wl_meas, band_meas = wl_true[ok], wl_meas[ok], band_meas[ok]
 
         false_mean = (self._false_counts_per_band() * nb).ravel()
         if np.any(false_mean > 0.0):
@@ -722,6 +858,7 @@ class MKIDDetector:
             t_local = np.concatenate((t_local, f_t))
             band_meas = np.concatenate((band_meas, f_band))
             wl_meas = np.concatenate((wl_meas, self.band_wavelengths_nm[f_band]))
+            wl_true = np.concatenate((wl_true, np.full(f_band.size, np.nan)))
 
         order = np.argsort(t_local, kind="stable")
         out = np.empty(order.size, dtype=PHOTON_DTYPE)
@@ -729,19 +866,23 @@ class MKIDDetector:
         out["y"] = pix[order] // nx
         out["x"] = pix[order] % nx
         out["band"] = band_meas[order]
-        out["wavelength_nm"] = wl_meas[order]
+        out["wavelength_nm"] = wl_true[order]
+        out["measured_wavelength_nm"] = wl_meas[order]
         return out
 
     def _measure_wavelength(
         self, true_band: np.ndarray, rng: np.random.Generator
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Measured wavelength [nm] and bin index (-1 if outside all bins)."""
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """True and measured wavelengths [nm] and bin index (-1 outside all bins) of
+        photons of the given input channels."""
+        if self.channels is not None:
+            return self._measure_channel_wavelength(true_band, rng)
         wl_true = self.band_wavelengths_nm[true_band]
         if math.isinf(self.resolving_power) and self._bands_in_own_bins:
             # Perfect resolution and every band inside its bin: the band is the bin,
             # and the centre stands for the true wavelength (no draw, so the random
             # stream is the same with or without widths).
-            return wl_true, true_band.astype(np.int64)
+            return wl_true, wl_true, true_band.astype(np.int64)
         if self.band_widths_nm is None:
             r_true = self.resolving_power_per_band[true_band]
         else:
@@ -754,13 +895,31 @@ class MKIDDetector:
                 self.resolution_scaling,
             )
             if math.isinf(self.resolving_power):
-                return self._bin_of(wl_true)
+                return (wl_true, *self._bin_of(wl_true))
         e_true = HC_EV_NM / wl_true
         sigma = e_true / (r_true * _FWHM_PER_SIGMA)
         e_meas = e_true + sigma * rng.standard_normal(true_band.size)
         with np.errstate(divide="ignore"):
             wl_meas = np.where(e_meas > 0.0, HC_EV_NM / np.maximum(e_meas, 0.0), np.inf)
-        return self._bin_of(wl_meas)
+        return (wl_true, *self._bin_of(wl_meas))
+
+    def _measure_channel_wavelength(
+        self, channel: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A true wavelength from the channel's spectrum, a measured one with R."""
+        ch = self.channels
+        assert ch is not None
+        wl_true = ch.draw_true_wavelengths(channel, rng)
+        if math.isinf(self.resolving_power) and self._bands_in_own_bins:
+            return wl_true, wl_true, ch.band[channel]
+        wl_meas = measure_wavelengths(
+            wl_true,
+            rng,
+            self.resolving_power,
+            self.reference_wavelength_nm,
+            self.resolution_scaling,
+        )
+        return (wl_true, *self._bin_of(wl_meas))
 
     def _bin_of(self, wl_meas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``wl_meas`` and its bin index (-1 outside all bins; inf: the reddest)."""
@@ -885,7 +1044,7 @@ class PhotonStream:
         rng = _check_rng(rng)
         p = det._check_photons(photons)
         duration = _check_positive_finite(duration_s, "duration_s")
-        mean = (det.quantum_efficiency[:, None, None] * p * det.alive_mask).ravel()
+        mean = (det._input_qe[:, None, None] * p * det.alive_mask).ravel()
         false_mean = self._false_rate_hz * duration
         total = float(mean.sum() + false_mean.sum())
         n_chunks = max(1, math.ceil(total / self.chunk_photons))
@@ -906,29 +1065,31 @@ class PhotonStream:
     ) -> np.ndarray:
         det = self.detector
         nb = det.n_output_bands
+        n_in = det.n_input_channels
         ny, nx = det.shape
         npix = ny * nx
-        # Counts per (pixel, band), pixel-major; the kernel dates them and applies the
-        # dead time pixel by pixel in time order.
-        counts = rng.poisson(mean.reshape(nb, npix).T.ravel())
+        # Counts per (pixel, channel), pixel-major; the kernel dates them and applies
+        # the dead time pixel by pixel in time order.
+        counts = rng.poisson(mean.reshape(n_in, npix).T.ravel())
         total = int(counts.sum())
-        per_pixel = counts.reshape(npix, nb).sum(axis=1)
+        per_pixel = counts.reshape(npix, n_in).sum(axis=1)
         scratch = np.empty(int(per_pixel.max()) + 1 if total else 1)
         t_local = np.empty(total)
         pix = np.empty(total, dtype=np.int64)
         true_band = np.empty(total, dtype=np.int64)
         kept, lost = _draw_pixel_events(
-            rng, counts, nb, span, t0, det.dead_time_s, self._live_from_s, scratch,
+            rng, counts, n_in, span, t0, det.dead_time_s, self._live_from_s, scratch,
             t_local, pix, true_band,
         )  # fmt: skip
         self.photons_arrived += total
         self.photons_lost_dead_time += lost
         t_local, pix, true_band = t_local[:kept], pix[:kept], true_band[:kept]
 
-        wl_meas, band_meas = det._measure_wavelength(true_band, rng)
+        wl_true, wl_meas, band_meas = det._measure_wavelength(true_band, rng)
         ok = band_meas >= 0
         if not ok.all():
-            pix, t_local, wl_meas, band_meas = pix[ok], t_local[ok], wl_meas[ok], band_meas[ok]
+            pix, t_local, band_meas = pix[ok], t_local[ok], band_meas[ok]
+            wl_true, wl_meas = wl_true[ok], wl_meas[ok]
 
         if np.any(false_mean > 0.0):
             n_false = rng.poisson(false_mean)
@@ -938,6 +1099,7 @@ class PhotonStream:
             t_local = np.concatenate((t_local, rng.random(f_pix.size) * span))
             band_meas = np.concatenate((band_meas, f_band))
             wl_meas = np.concatenate((wl_meas, det.band_wavelengths_nm[f_band]))
+            wl_true = np.concatenate((wl_true, np.full(f_band.size, np.nan)))
 
         # The tiny offset keeps a time on a sample boundary in its own sample despite
         # round-off. Two stable radix sorts on 16-bit keys, O(n): by the true time at
@@ -957,7 +1119,8 @@ class PhotonStream:
         out["y"] = pix_sorted // nx
         out["x"] = pix_sorted % nx
         out["band"] = band_meas[order]
-        out["wavelength_nm"] = wl_meas[order]
+        out["wavelength_nm"] = wl_true[order]
+        out["measured_wavelength_nm"] = wl_meas[order]
         return out
 
 

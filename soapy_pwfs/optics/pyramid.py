@@ -210,6 +210,55 @@ class PyramidPropagator:
             result[start:stop] = images * norm
         return result
 
+    def point_intensities(self, opd_nm: np.ndarray, binned: bool = True) -> np.ndarray:
+        """Noiseless pupil images of every modulation point, not averaged over the cycle.
+
+        What a detector sees while the modulated PSF sits at one point: the frame
+        model of a non-linear detector (the MKID dead time) needs the rate of each
+        pixel point by point, not its cycle mean.
+
+        Parameters
+        ----------
+        opd_nm : numpy.ndarray
+            (n_phase, n_phase) or (N, n_phase, n_phase) optical path difference, nm.
+        binned : bool
+            Bin to detector pixels (default) or return the phase-grid images.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N, point, y, x) images, points of band 0 first, then band 1, ...
+            (``band_of_point``; ``points_px`` gives their positions), each point's
+            image summing to 1 like a band image: the mean over a band's points is
+            that band's image of :meth:`intensities`.
+        """
+        opd = self._check_opd(opd_nm)
+        bin_factor = self.geometry.oversampling if binned else 1
+        out_side = self.fft_size // bin_factor
+        n_points = len(self.points_px)
+        result = np.empty((len(opd), n_points, out_side, out_side), dtype=float)
+        norm = (self.layout.norm * self.layout.n_points)[self.band_of_point][None, :, None, None]
+        per_batch = max(1, self._fields_per_batch() // self.n_bands)
+        for start in range(0, len(opd), per_batch):
+            stop = min(start + per_batch, len(opd))
+            images = self.propagation.propagate(opd[start:stop], bin_factor, per_point=True)
+            images = images.reshape(stop - start, n_points, *images.shape[-2:])
+            if not self.propagation.binned_while_accumulating:
+                images = bin_image(images, bin_factor)
+            result[start:stop] = images * norm
+        return result
+
+    def _check_opd(self, opd_nm: np.ndarray) -> np.ndarray:
+        opd = np.asarray(opd_nm, dtype=float)
+        if opd.ndim == 2:
+            opd = opd[None]
+        n = self.geometry.n_phase
+        if opd.shape[-2:] != (n, n):
+            raise ParameterError(
+                "opd_nm", f"must be sampled on the {n} x {n} phase grid (got {opd.shape[-2:]})"
+            )
+        return opd
+
     def focal_intensity(self, opd_nm: np.ndarray, band: int = 0) -> np.ndarray:
         """Modulated PSF at the pyramid tip for one band, centred, normalised to sum 1."""
         return self.layout.modulated_psf(opd_nm, band)

@@ -7,6 +7,14 @@ that fraction of the cycle. Each sub-step gets its own
 :class:`~soapy_pwfs.optics.pyramid.PyramidPropagator` restricted to its points, so its
 image is the average over those points and each band sums to 1. The mean of the
 sub-step images is the full-cycle image exactly (equal point counts per sub-step).
+
+With wavelength samples (:class:`~soapy_pwfs.optics.spectral.SpectralSampling`) the
+images are per *channel* (sample), as the detector receives them.
+
+:func:`modulation_slices` cuts the cycle into the finest time slices during which
+every channel shows one modulation point: what the MKID frame model needs to apply the
+dead time point by point (:meth:`~soapy_pwfs.detectors.mkid.MKIDDetector.expected_counts_modulated`
+with :meth:`~soapy_pwfs.optics.polychromatic.PolychromaticPyramid.point_intensities`).
 """
 
 from __future__ import annotations
@@ -16,6 +24,49 @@ import numpy as np
 from soapy_pwfs.errors import ParameterError
 from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
 from soapy_pwfs.optics.pyramid import PyramidPropagator
+
+
+def modulation_slices(n_points_per_channel) -> tuple[np.ndarray, np.ndarray]:
+    """Time slices of one modulation cycle with one modulation point per channel.
+
+    Point ``k`` of a channel with ``P`` points stands for the part of the cycle from
+    ``k / P`` to ``(k + 1) / P`` (the photon stream's convention: sub-step ``s`` holds
+    points ``s P / S`` to ``(s + 1) P / S - 1``). Channels with different point counts
+    change point at different times, so the slices are cut at every channel's
+    boundaries.
+
+    Parameters
+    ----------
+    n_points_per_channel : sequence of int
+        Points on the circle of each channel (band or wavelength sample), >= 1.
+
+    Returns
+    -------
+    slice_points : numpy.ndarray
+        ``(n_slices, n_channels)`` index of the point each channel shows, counted over
+        all channels' points in order (channel 0's first, as
+        :meth:`~soapy_pwfs.optics.pyramid.PyramidPropagator.point_intensities` lists
+        them).
+    slice_fraction : numpy.ndarray
+        ``(n_slices,)`` duration of each slice over the cycle, summing to 1.
+    """
+    counts = np.asarray(n_points_per_channel, dtype=np.int64)
+    if counts.ndim != 1 or counts.size == 0 or np.any(counts < 1):
+        raise ParameterError(
+            "n_points_per_channel", f"must be >= 1, one per channel (got {counts.tolist()})"
+        )
+    first = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    # Boundaries k / P as exact fractions of a common denominator when it is small.
+    lcm = int(np.lcm.reduce(counts))
+    if lcm <= 1 << 20:
+        ticks = np.unique(np.concatenate([np.arange(p) * (lcm // p) for p in counts]))
+        starts = ticks / lcm
+        index = (ticks[:, None] * counts[None, :]) // lcm
+    else:
+        starts = np.unique(np.concatenate([np.arange(p) / p for p in counts]).round(12))
+        index = np.floor(starts[:, None] * counts[None, :] + 1e-9).astype(np.int64)
+    fraction = np.diff(np.concatenate((starts, [1.0])))
+    return first[None, :] + np.minimum(index, counts - 1), fraction
 
 
 def substep_point_indices(n_points: int, n_substeps: int, substep: int) -> np.ndarray:
@@ -69,7 +120,7 @@ class SubModulatedPyramid:
                 PyramidPropagator(
                     pyramid.geometry,
                     pyramid.pupil,
-                    pyramid.wavelengths_nm,
+                    full.wavelengths_nm,
                     pyramid.modulation_lambda_over_d,
                     points,
                     pyramid.backend,
@@ -85,7 +136,8 @@ class SubModulatedPyramid:
             ]
 
     def intensity(self, opd_nm: np.ndarray, substep: int) -> np.ndarray:
-        """Noiseless detector images (band, y, x) of one sub-step, each band summing to 1.
+        """Noiseless detector images (channel, y, x) of one sub-step, each summing to 1
+        (channels: the bands, or their wavelength samples).
 
         Parameters
         ----------

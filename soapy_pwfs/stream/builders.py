@@ -389,11 +389,20 @@ def validate_frame_builder(config: SimulationConfig) -> None:
             f"must divide the modulation points of every band ({points}) (got "
             f"{fb.n_substeps}); use one of {divisors} or set wfs.modulation_points",
         )
-    if fb.photon_table_path is not None and not fb.photon_table_path.endswith(".npz"):
+    path = fb.photon_table_path
+    if path is not None and not path.lower().endswith((".npz", ".h5", ".hdf5")):
         raise ConfigError(
             "frame_builder.photon_table_path",
-            f"must name an .npz file (got {fb.photon_table_path!r})",
+            f"must name an .npz file, or .h5 / .hdf5 for the MKIDPipeline layout (got {path!r})",
         )
+    if path is not None and path.lower().endswith((".h5", ".hdf5")):
+        try:
+            import h5py  # noqa: F401
+        except ImportError:
+            raise ConfigError(
+                "frame_builder.photon_table_path",
+                "an .h5 photon table needs h5py: pip install -e '.[hdf5]', or name an .npz",
+            ) from None
     if not math.isfinite(fb.sample_period_us):
         raise ConfigError("frame_builder.sample_period_us", "must be finite")
 

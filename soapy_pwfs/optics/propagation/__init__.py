@@ -23,9 +23,12 @@ class Propagation(Protocol):
     #: True when :meth:`propagate` returns images already binned by ``bin_factor``.
     binned_while_accumulating: bool
 
-    def propagate(self, opd: np.ndarray, bin_factor: int = 1) -> np.ndarray:
+    def propagate(
+        self, opd: np.ndarray, bin_factor: int = 1, per_point: bool = False
+    ) -> np.ndarray:
         """Sum over modulation points of ``|pupil field|^2`` for a stack of OPDs (nm),
-        (N * band, side, side), before normalisation."""
+        (N * band, side, side), before normalisation; ``per_point``: every point's
+        own, (N * points, side, side), points in the layout's order."""
         ...
 
 

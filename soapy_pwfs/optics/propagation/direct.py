@@ -46,12 +46,16 @@ class DirectPropagation(PropagationMethod):
         # The tilted pupil amplitudes, so that one kernel call writes each tilted field.
         self.tilted_pupils = layout.pupil_ramp.astype(complex) * layout.pupil_tilts()
 
-    def propagate(self, opd: np.ndarray, bin_factor: int = 1) -> np.ndarray:
-        """Sum over points of ``|pupil field|^2``, (N*band, size, size), unscaled."""
+    def propagate(
+        self, opd: np.ndarray, bin_factor: int = 1, per_point: bool = False
+    ) -> np.ndarray:
+        """Sum over points of ``|pupil field|^2``, (N*band, size, size), unscaled;
+        ``per_point``: each point's own, (N*points, size, size)."""
         lay, k = self.layout, self.kernels
         size = lay.fft_size
         start = lay.geometry.input_start_px
-        out = np.zeros((len(opd) * lay.n_bands, size, size))
+        n_points = len(lay.points_px)
+        out = np.zeros((len(opd) * (n_points if per_point else lay.n_bands), size, size))
         field = np.zeros((size, size), dtype=complex)
         target = np.zeros(1, dtype=np.int64)
         for i, screen in enumerate(opd):
@@ -59,6 +63,8 @@ class DirectPropagation(PropagationMethod):
                 target[0] = i * lay.n_bands + band
                 phase_per_nm = float(lay.phase_per_nm[band])
                 for p in range(lay.first_point[band], lay.first_point[band + 1]):
+                    if per_point:
+                        target[0] = i * n_points + p
                     k.write_pupil_field(
                         field, start, start, self.tilted_pupils[p], screen, phase_per_nm
                     )

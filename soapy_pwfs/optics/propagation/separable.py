@@ -156,6 +156,10 @@ class SeparablePropagation(PropagationMethod):
         super().__init__(layout, backend, kernels, chunk_bytes)
         mask_y, mask_x = layout.face_masks(shifted=True)
         self.groups = row_groups(layout, mask_y, mask_x)
+        # The point each row item (transformed in place) and each pair copy stands for,
+        # where images are kept per point.
+        self._row_point = np.array([m[-1] for m in self.groups.members], dtype=np.int64)
+        self._pair_point = np.array([m[0] for m in self.groups.members], dtype=np.int64)
         self._schedules: dict[int, list] = {}
         self._worker_backends: list[FFTBackend] | None = None
         self._pool: ThreadPoolExecutor | None = None
@@ -221,21 +225,24 @@ class SeparablePropagation(PropagationMethod):
                 future.result()
         return fields
 
-    def propagate(self, opd: np.ndarray, bin_factor: int = 1) -> np.ndarray:
+    def propagate(
+        self, opd: np.ndarray, bin_factor: int = 1, per_point: bool = False
+    ) -> np.ndarray:
         """Sum over points of ``|pupil field|^2``, (N*band, side, side) binned by
-        ``bin_factor``, unscaled."""
+        ``bin_factor``, unscaled; ``per_point``: each point's own ``|pupil field|^2``,
+        (N*points, side, side), points in the layout's order."""
         fields = self.forward(opd)
-        n_fields = len(opd) * self.layout.n_bands
+        n_out = len(opd) * (len(self.layout.points_px) if per_point else self.layout.n_bands)
         schedule = self.schedule(len(opd))
         workers = self.workers()
         side = self.layout.fft_size // bin_factor
-        shape = (n_fields, side, side)
+        shape = (n_out, side, side)
         if len(workers) == 1 or len(schedule) == 1:
-            return self._run_chunks(workers[0], fields, schedule, shape, bin_factor)
+            return self._run_chunks(workers[0], fields, schedule, shape, bin_factor, per_point)
         pool = self._executor()
         parts = [schedule[i :: len(workers)] for i in range(len(workers))]
         futures = [
-            pool.submit(self._run_chunks, w, fields, part, shape, bin_factor)
+            pool.submit(self._run_chunks, w, fields, part, shape, bin_factor, per_point)
             for w, part in zip(workers, parts, strict=True)
             if part
         ]
@@ -252,12 +259,18 @@ class SeparablePropagation(PropagationMethod):
         chunks: list,
         shape: tuple[int, int, int],
         bin_factor: int,
+        per_point: bool = False,
     ) -> np.ndarray:
         k, groups = self.kernels, self.groups
         size = self.layout.fft_size
+        n_bands, n_points = self.layout.n_bands, len(self.layout.points_px)
         intensity = np.zeros(shape, dtype=backend.real_dtype)
         for row_field, row_group, pair_source, pair_group, pair_field in chunks:
             n_rows, n_pairs = len(row_field), len(pair_group)
+            row_target, pair_target = row_field, pair_field
+            if per_point:
+                row_target = (row_field // n_bands) * n_points + self._row_point[row_group]
+                pair_target = (pair_field // n_bands) * n_points + self._pair_point[pair_group]
             row_plan = backend.plan((n_rows, size, size), False, axes=(-1,))
             in_place = backend.plan((n_rows, size, size), False, axes=(-2,), on=row_plan)
             # F * M_x * M_y(last point): the row factor commutes with the row FFT.
@@ -277,8 +290,10 @@ class SeparablePropagation(PropagationMethod):
                 )
                 pair_plan.execute()
                 k.accumulate_binned_intensity(
-                    pair_plan.buffer, pair_field, n_pairs, intensity, bin_factor
+                    pair_plan.buffer, pair_target, n_pairs, intensity, bin_factor
                 )
             in_place.execute()
-            k.accumulate_binned_intensity(row_plan.buffer, row_field, n_rows, intensity, bin_factor)
+            k.accumulate_binned_intensity(
+                row_plan.buffer, row_target, n_rows, intensity, bin_factor
+            )
         return intensity

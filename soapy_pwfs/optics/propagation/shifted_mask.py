@@ -51,8 +51,11 @@ class ShiftedMaskPropagation(PropagationMethod):
         super().__init__(layout, backend, kernels, chunk_bytes)
         self.mask_y, self.mask_x = layout.face_masks(shifted=True)
 
-    def propagate(self, opd: np.ndarray, bin_factor: int = 1) -> np.ndarray:
-        """Sum over points of ``|pupil field|^2``, (N*band, size, size), unscaled."""
+    def propagate(
+        self, opd: np.ndarray, bin_factor: int = 1, per_point: bool = False
+    ) -> np.ndarray:
+        """Sum over points of ``|pupil field|^2``, (N*band, size, size), unscaled;
+        ``per_point``: each point's own, (N*points, size, size)."""
         lay, k = self.layout, self.kernels
         n_bands = lay.n_bands
         n_fields = len(opd) * n_bands
@@ -76,7 +79,10 @@ class ShiftedMaskPropagation(PropagationMethod):
                 for b in range(n_bands)
             ]
         )
-        intensity = np.zeros((n_fields, size, size), dtype=self.backend.real_dtype)
+        n_points = len(lay.points_px)
+        target = (field_index // n_bands) * n_points + point_index if per_point else field_index
+        n_out = len(opd) * n_points if per_point else n_fields
+        intensity = np.zeros((n_out, size, size), dtype=self.backend.real_dtype)
         per_chunk = items_per_chunk(
             len(field_index), size, self.backend.complex_dtype, self.chunk_bytes
         )
@@ -88,5 +94,5 @@ class ShiftedMaskPropagation(PropagationMethod):
                 fields, f_idx, point_index[lo:hi], self.mask_x, self.mask_y, inverse.buffer, hi - lo
             )
             inverse.execute()
-            k.accumulate_intensity(inverse.buffer, f_idx, hi - lo, intensity)
+            k.accumulate_intensity(inverse.buffer, target[lo:hi], hi - lo, intensity)
         return intensity

@@ -49,6 +49,8 @@ __all__ = [
     "photons_per_frame",
     "read_spectrum_csv",
     "sample_weights",
+    "spectral_channels_for",
+    "spectral_sampling_for",
     "spectral_shape",
     "zero_point_photons_s_m2_um",
 ]
@@ -910,3 +912,24 @@ def source_shape(config: SimulationConfig) -> SpectralShape | None:
         return spectral_shape(phot.model, phot.temperature_k, source_spectrum_table(config))
     except ParameterError as exc:
         raise ConfigError(f"photometry.{exc.parameter}", exc.reason) from None
+
+
+def spectral_channels_for(config: SimulationConfig):
+    """The MKID's input channels of a configuration: its samples' true spectra.
+
+    One channel per wavelength sample (:func:`spectral_sampling_for`), its photons
+    spread over its sub-interval as the source spectrum (:func:`channel_spectra`).
+
+    Returns
+    -------
+    SpectralChannels or None
+        None when every band has one sample (the band-centre model keeps its own,
+        flat-per-band confusion).
+    """
+    from soapy_pwfs.detectors.energy import SpectralChannels
+
+    sampling = spectral_sampling_for(config)
+    if sampling is None:
+        return None
+    edges, cells = channel_spectra(sampling, source_shape(config))
+    return SpectralChannels(sampling.band_of_sample, tuple(edges), tuple(cells), sampling.weights)

@@ -106,7 +106,7 @@ def broadband_response(
     x = (np.arange(n) + 0.5 - n / 2) / n
     tilts = np.array([t * centre_nm * x[None, :] * np.ones((n, 1)) for t in TILTS_LAMBDA_OVER_D])
     stack = np.concatenate([pushpull_nm * modes, -pushpull_nm * modes, large[None], tilts])
-    s = slopes(pyramid.intensities(stack))
+    s = slopes(pyramid.intensities(stack))[:, 0]  # the one band
     m = len(modes)
     diff = (s[:m] - s[m : 2 * m]) / (2 * pushpull_nm)
     half = slopes.n_slopes // 2

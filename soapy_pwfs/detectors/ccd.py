@@ -3,6 +3,11 @@
 A CCD integrates charge without knowing the photon energy, so all bands collapse into
 one image; it adds Gaussian read noise and dark current. Counts are in electrons per
 pixel per frame.
+
+Its input is one image per channel: the bands, or (broadband) every wavelength sample
+of every band, each already multiplied by its photons. The detected image is their
+QE-weighted sum, i.e. the polychromatic image of the whole spectrum: a CCD over a
+contiguous range of bands is one broadband pyramid image (docs/broadband.md).
 """
 
 from __future__ import annotations
@@ -31,6 +36,10 @@ class CCDDetector:
         band, in [0, 1]. A per-band sequence must match the band axis of the photons.
     dark_current_e_s : float
         Dark current per pixel [e- / s], >= 0.
+    channel_band : sequence of int, optional
+        Band of each input channel (wavelength sample), so that a per-band
+        ``quantum_efficiency`` applies to every sample of its band. None: the input
+        channels are the bands.
 
     Attributes
     ----------
@@ -48,6 +57,7 @@ class CCDDetector:
         read_noise_e: float = 0.0,
         quantum_efficiency: float | Sequence[float] = 1.0,
         dark_current_e_s: float = 0.0,
+        channel_band: Sequence[int] | None = None,
     ) -> None:
         if len(shape) != 2 or any(int(s) != s or int(s) < 1 for s in shape):
             raise ValueError(f"shape must be two positive integers (ny, nx) (got {shape!r})")
@@ -79,6 +89,14 @@ class CCDDetector:
                 f"quantum_efficiency must be in [0, 1] (got {qe.tolist()}); it is a "
                 "fraction, not a percentage"
             )
+        if channel_band is not None and qe.ndim == 1:
+            band = np.asarray(channel_band, dtype=np.int64)
+            if band.ndim != 1 or band.size == 0 or band.min() < 0 or band.max() >= qe.size:
+                raise ValueError(
+                    f"channel_band must index the {qe.size} per-band quantum_efficiency values "
+                    f"(got {np.asarray(channel_band).tolist()})"
+                )
+            qe = qe[band]
         self.quantum_efficiency = qe
         self.alive_mask: np.ndarray = np.ones(self.shape, dtype=bool)
         self.n_output_bands: int = 1

@@ -27,6 +27,7 @@ __all__ = [
     "ResolutionScaling",
     "SpectralChannels",
     "band_confusion",
+    "band_rows",
     "broadband_bin_edges",
     "channel_confusion_matrix",
     "measure_wavelengths",
@@ -179,7 +180,8 @@ class SpectralChannels:
     cell_weights : tuple of numpy.ndarray
         Per channel, photon fraction of each cell, summing to 1.
     weights : numpy.ndarray
-        ``(n_channels,)`` share of its band's photons in each channel (sum 1 per band).
+        ``(n_channels,)`` share of its band's photons in each channel (normalised here
+        to sum 1 per band).
     """
 
     band: np.ndarray
@@ -209,6 +211,10 @@ class SpectralChannels:
         share = np.asarray(self.weights, dtype=np.float64)
         if share.shape != (n,) or not np.all(np.isfinite(share)) or np.any(share < 0):
             raise ValueError(f"weights must be {n} finite values >= 0")
+        totals = np.bincount(band, weights=share)
+        if np.any(totals[band] <= 0):
+            raise ValueError("weights: every band needs a channel with light")
+        share = share / totals[band]
         object.__setattr__(self, "band", band)
         object.__setattr__(self, "cell_edges_nm", tuple(edges))
         object.__setattr__(self, "cell_weights", tuple(cells))
@@ -389,8 +395,20 @@ def band_confusion(
     per_channel = channel_confusion_matrix(
         channels, band_edges_nm, resolving_power, reference_wavelength_nm, resolution_scaling
     )
+    return band_rows(channels, per_channel, exact=math.isinf(float(resolving_power)))
+
+
+def band_rows(channels: SpectralChannels, per_channel: np.ndarray, exact: bool) -> np.ndarray:
+    """Band-confusion rows from channel rows: each band's photon-weighted mean.
+
+    ``exact`` (perfect resolution): shares that are 0 or 1 up to the round-off of the
+    weights are set to 0 or 1, so bands inside their bins give the identity exactly.
+    """
     out = np.zeros((channels.n_bands, per_channel.shape[1]))
     np.add.at(out, channels.band, channels.weights[:, None] * per_channel)
+    if exact:
+        out[np.abs(out - 1.0) < 1e-12] = 1.0
+        out[out < 1e-12] = 0.0
     return out
 
 

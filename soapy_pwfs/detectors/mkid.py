@@ -44,6 +44,7 @@ from soapy_pwfs.detectors.energy import (
     _check_positive_finite,
     _check_resolving_power,
     _check_scaling,
+    band_rows,
     broadband_bin_edges,
     channel_confusion_matrix,
     measure_wavelengths,
@@ -648,8 +649,9 @@ class MKIDDetector:
             self.reference_wavelength_nm,
             self.resolution_scaling,
         )
-        self.band_confusion = np.zeros((ch.n_bands, self.n_output_bands))
-        np.add.at(self.band_confusion, ch.band, ch.weights[:, None] * self.confusion_matrix)
+        self.band_confusion = band_rows(
+            ch, self.confusion_matrix, exact=math.isinf(self.resolving_power)
+        )
         own = channel_confusion_matrix(ch, self.band_edges_nm)
         self._bands_in_own_bins = bool(
             np.all(own[np.arange(ch.n_channels), ch.band] > 1.0 - _FRACTION_ROUND_OFF)

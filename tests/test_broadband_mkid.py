@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -26,7 +27,7 @@ FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))
 def _contiguous_channels(edges_nm, samples_per_band):
     """Flat-spectrum channels: each band cut into equal sub-intervals."""
     lower, upper, band = [], [], []
-    for b, (lo, hi) in enumerate(zip(edges_nm[:-1], edges_nm[1:], strict=True)):
+    for b, (lo, hi) in enumerate(itertools.pairwise(edges_nm)):
         cuts = np.linspace(lo, hi, samples_per_band + 1)
         lower += list(cuts[:-1])
         upper += list(cuts[1:])

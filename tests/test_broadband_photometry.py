@@ -139,5 +139,5 @@ def test_channel_spectra_hold_each_samples_light():
     for e, w, lo, hi in zip(edges, cells, sampling.lower_nm, sampling.upper_nm, strict=True):
         assert e[0] == lo and e[-1] == hi and w.sum() == pytest.approx(1.0)
         assert np.all(np.diff(w) > 0)  # a rising spectrum: redder cells hold more
-    flat_edges, flat_cells = channel_spectra(sampling, None)
+    _, flat_cells = channel_spectra(sampling, None)
     assert all(c.size == 1 for c in flat_cells)

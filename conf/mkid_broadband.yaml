@@ -1,7 +1,8 @@
 # A broadband MKID pyramid: 450-1800 nm in five contiguous energy bins of 270 nm, each
 # bin sensed as a broadband source (wavelength samples inside it, docs/broadband.md),
 # slopes of all bins concatenated. The reference it must beat is the same optics read by
-# a CCD (--set detector.type=ccd --set control.scheme=summed): one polychromatic image.
+# a CCD: one polychromatic image of the whole spectrum (--set detector.type=ccd
+# --set detector.resolving_power=.inf --set control.scheme=summed).
 # Derived quantities (and the band-confusion matrix): soapy_pwfs info conf/mkid_broadband.yaml
 
 name: mkid_broadband

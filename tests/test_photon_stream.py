@@ -317,7 +317,7 @@ def test_photon_table_holds_every_detected_photon(tmp_path):
             "frame_builder.fixed_count.update_every_photons",
         ),
         ({"type": "fixed_exposure", "n_substeps": 2}, {}, "frame_builder.n_substeps"),
-        ({"type": "fixed_count", "photon_table_path": "x.h5"}, {}, "photon_table_path"),
+        ({"type": "fixed_count", "photon_table_path": "x.csv"}, {}, "photon_table_path"),
     ],
 )
 def test_bad_frame_builder_settings_name_their_key(frame_builder, extra, key):

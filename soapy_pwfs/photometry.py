@@ -48,6 +48,7 @@ __all__ = [
     "photons_for",
     "photons_per_frame",
     "read_spectrum_csv",
+    "sample_photons_for",
     "sample_weights",
     "spectral_channels_for",
     "spectral_sampling_for",
@@ -933,3 +934,23 @@ def spectral_channels_for(config: SimulationConfig):
         return None
     edges, cells = channel_spectra(sampling, source_shape(config))
     return SpectralChannels(sampling.band_of_sample, tuple(edges), tuple(cells), sampling.weights)
+
+
+def sample_photons_for(config: SimulationConfig) -> tuple:
+    """Photons per frame of each band and of each of its wavelength samples.
+
+    Returns
+    -------
+    sampling : SpectralSampling or None
+        The samples (None: one per band, at its centre).
+    band_photons : numpy.ndarray
+        ``(n_bands,)`` mean photons per frame per band (:func:`photons_for`).
+    sample_photons : numpy.ndarray
+        ``(n_samples,)`` their split over the samples (band photons x
+        ``sampling.weights``); the band photons when there are no samples.
+    """
+    band = photons_for(config)
+    sampling = spectral_sampling_for(config)
+    if sampling is None:
+        return None, band, band.copy()
+    return sampling, band, band[sampling.band_of_sample] * sampling.weights

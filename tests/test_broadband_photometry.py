@@ -17,6 +17,7 @@ from soapy_pwfs.photometry import (
     photons_for,
     photons_per_frame,
     read_spectrum_csv,
+    sample_photons_for,
     sample_weights,
     spectral_sampling_for,
     spectral_shape,
@@ -141,3 +142,15 @@ def test_channel_spectra_hold_each_samples_light():
         assert np.all(np.diff(w) > 0)  # a rising spectrum: redder cells hold more
     _, flat_cells = channel_spectra(sampling, None)
     assert all(c.size == 1 for c in flat_cells)
+
+
+def test_sample_photons_split_the_band_totals():
+    config = load_config(
+        ROOT / "conf" / "mkid_5band.yaml", {"wfs.spectral_samples": [1, 2, 3, 4, 5]}
+    )
+    sampling, band, per_sample = sample_photons_for(config)
+    np.testing.assert_allclose(np.bincount(sampling.band_of_sample, per_sample), band)
+    # The zero-colour star: photons per nm fall to the red inside each band.
+    for b in range(1, 5):
+        shares = sampling.weights[sampling.band_of_sample == b]
+        assert np.all(np.diff(shares) < 0)

@@ -18,7 +18,7 @@ atmosphere:
 wfs:
   wavelengths_nm: [585, 855, 1125, 1395, 1665]
   bandwidths_nm: [270]      # contiguous bins: 450-720-990-1260-1530-1800 nm
-  spectral_samples: [3, 2, 2, 1, 1]   # the rule of docs/broadband.md: sub-intervals <= 20 % of their wavelength
+  spectral_samples: [3, 2, 2, 2, 1]   # docs/broadband.md's rule: sub-intervals <= 20 % of the blue edge
   modulation_arcsec: 0.08   # 6.9 lambda/D at 450 nm, 1.7 at 1800 nm
   detector_pupil_px: 40
   pupil_separation_px: 4

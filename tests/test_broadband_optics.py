@@ -10,7 +10,12 @@ from soapy_pwfs.optics import PolychromaticPyramid, Pyramid, make_geometry
 from soapy_pwfs.optics.bands import default_modulation_points, modulation_radius_lambda_over_d
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.slopes import SlopeComputer, valid_pixel_map
-from soapy_pwfs.optics.spectral import SpectralSampling, default_sample_count, sample_nodes
+from soapy_pwfs.optics.spectral import (
+    DEFAULT_SAMPLE_FRACTIONAL_WIDTH,
+    SpectralSampling,
+    default_sample_count,
+    sample_nodes,
+)
 from soapy_pwfs.optics.submodulation import (
     SubModulatedPyramid,
     modulation_slices,
@@ -172,11 +177,19 @@ def test_sample_placement_rules():
     assert fractions.sum() == pytest.approx(1.0)
     # A polynomial spectrum of degree 2K - 1 is integrated exactly by K GL nodes.
     assert np.sum(fractions * waves**9) * 300.0 == pytest.approx((700.0**10 - 400.0**10) / 10)
-    # The default count keeps every sub-interval below 10 % of its blue edge.
+    # The default count keeps every sub-interval below 20 % of the band's blue edge.
+    x = DEFAULT_SAMPLE_FRACTIONAL_WIDTH
     for centre, width in ((500.0, 50.0), (500.0, 300.0), (1700.0, 1020.0)):
         k = default_sample_count(centre, width)
-        assert width / k / (centre - width / 2) <= 0.1 + 1e-12
-        assert k == 1 or width / (k - 1) / (centre - width / 2) > 0.1
+        assert width / k / (centre - width / 2) <= x + 1e-12
+        assert k == 1 or width / (k - 1) / (centre - width / 2) > x
+    assert [default_sample_count(c, 270.0) for c in (585, 855, 1125, 1395, 1665)] == [
+        3,
+        2,
+        2,
+        2,
+        1,
+    ]  # conf/mkid_broadband.yaml
 
 
 def test_slopes_converge_in_the_number_of_samples(geometry):

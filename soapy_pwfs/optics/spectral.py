@@ -33,9 +33,11 @@ SampleRule = Literal["midpoint", "gauss_legendre"]
 SAMPLE_RULES: tuple[str, ...] = ("midpoint", "gauss_legendre")
 
 #: Largest fractional width of one sample's sub-interval for the default sample count
-#: (:func:`default_sample_count`). Measured in docs/broadband.md: at 0.1 the slopes of
-#: a 60 % band are within 0.5 % of converged at 500 and 1700 nm.
-DEFAULT_SAMPLE_FRACTIONAL_WIDTH = 0.1
+#: (:func:`default_sample_count`). Measured in docs/broadband.md (10-60 % bands at 500
+#: and 1700 nm): at 0.2 the interaction-matrix diagonal is within 2.4 % (largest mode;
+#: 0.5 % median) of converged and the slopes of a 150 nm aberration within 2.1 %,
+#: against up to 14 % and 6.5 % for the band centre alone; 0.1 gives ~1 %.
+DEFAULT_SAMPLE_FRACTIONAL_WIDTH = 0.2
 
 __all__ = [
     "DEFAULT_SAMPLE_FRACTIONAL_WIDTH",

@@ -20,8 +20,10 @@ def derived_quantities(plan: Plan | SimulationConfig) -> dict:
         ``sampling`` (the sensor's grids: for the pyramid phase/detector/FFT sizes,
         focal sampling and field), ``bands`` (one dict per band: wavelength, r0, the
         sensor's per-band numbers — for the pyramid lambda/D, modulation radius and
-        points —, photons per frame, R) and ``science`` (r0 and D/r0 at the science
-        band).
+        points —, photons per frame, R), ``science`` (r0 and D/r0 at the science
+        band); with wavelength samples their counts, wavelengths and points, and for an
+        energy-resolving detector ``band_confusion`` (rows = true band, columns =
+        measured bin).
     """
     if not isinstance(plan, Plan):
         plan = resolve(plan)
@@ -42,7 +44,10 @@ def derived_quantities(plan: Plan | SimulationConfig) -> dict:
         )
     sci = config.science.wavelength_nm
     d = config.telescope.diameter_m
-    return {
+    broadband = {k: v for k, v in described.items() if k not in ("sampling", "bands")}
+    if hasattr(plan.detector, "band_confusion"):  # an energy-resolving detector
+        broadband["band_confusion"] = plan.detector.band_confusion(plan.channels)
+    return broadband | {
         "sampling": {
             **described["sampling"],
             "numerics_profile": config.numerics.profile,

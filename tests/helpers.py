@@ -35,3 +35,39 @@ def small(**sections) -> dict:
         else:
             out[key] = value
     return out
+
+
+# --- what a configuration's plan says about its photons and spectrum (the plan computes
+# them once; these read it, for tests written against a configuration)
+
+
+def photons_for(config):
+    """Mean photons per frame per band of a configuration (its plan's)."""
+    from soapy_pwfs.assembly import resolve
+
+    return resolve(config).photons_per_band
+
+
+def spectral_sampling_for(config):
+    """The weighted wavelength samples of a configuration's plan (None: one per band)."""
+    from soapy_pwfs.assembly import resolve
+
+    return resolve(config).sampling
+
+
+def spectral_channels_for(config):
+    """The MKID channels (true spectra of the samples) of a configuration's plan."""
+    from soapy_pwfs.assembly import resolve
+
+    return resolve(config).channels
+
+
+def sample_photons_for(config):
+    """(sampling, photons per band, photons per sample) of a configuration's plan."""
+    from soapy_pwfs.assembly import resolve
+
+    plan = resolve(config)
+    band, sampling = plan.photons_per_band, plan.sampling
+    if sampling is None:
+        return None, band, band.copy()
+    return sampling, band, band[sampling.band_of_sample] * sampling.weights

@@ -90,6 +90,7 @@ class PhaseContrastMember:
     Config: ClassVar[type] = PhaseContrastConfig
     sampling_key: ClassVar[str] = "wfs.pixels_across"
     type_name: ClassVar[str]
+    sampling = None  # each band at its centre
 
     def __init__(self, settings: PhaseContrastConfig, diameter_m: float) -> None:
         self.settings = settings
@@ -101,6 +102,8 @@ class PhaseContrastMember:
             raise ConfigError("wfs.type", "is not toy_phase_contrast")
         if config.wfs.pixels_across % 2:
             raise ConfigError("wfs.pixels_across", "must be even (a centred pupil)")
+        if max(config.wfs.spectral_samples) > 1:
+            raise ConfigError("wfs.spectral_samples", "the toy senses each band at its centre")
         return cls(config.wfs, config.telescope.diameter_m)
 
     @property
@@ -114,7 +117,7 @@ class PhaseContrastMember:
     def default_pupil(self, central_obstruction: float) -> np.ndarray:
         return circular_pupil(self.n_phase, central_obstruction)
 
-    def build_optics(self, pupil, backend, kernels="numba", chunk_bytes=None):
+    def build_optics(self, pupil, backend, kernels="numba", chunk_bytes=None, sampling=None):
         return PhaseContrastOptics(pupil, self.settings.wavelengths_nm)
 
     def build_signals(self, optics: PhaseContrastOptics, alive_mask: np.ndarray):
@@ -133,6 +136,9 @@ class PhaseContrastMember:
 
     def modulation_points(self) -> None:
         return None  # no modulation cycle: the photon stream is refused
+
+    def sensed_wavelengths_nm(self) -> tuple[float, ...]:
+        return tuple(self.settings.wavelengths_nm)
 
     def sampling_fix(self, needed_pixel_m: float) -> str:
         pixels = int(np.ceil(self.diameter_m / needed_pixel_m))

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from soapy_pwfs.assembly.flux import photons_per_band
+from soapy_pwfs.assembly.spectrum import source_spectrum_table
 from soapy_pwfs.cache import atomic_writer
 
 
@@ -165,7 +166,7 @@ def magnitude_flux_figure(config, out_dir: Path, magnitudes=None) -> list[Path]:
             config,
             photometry=replace(config.photometry, magnitude=float(m), photons_per_frame=None),
         )
-        rows.append(photons_per_band(cfg))
+        rows.append(photons_per_band(cfg, source_spectrum_table(cfg)))
     table = np.array(rows)
     waves = config.wfs.wavelengths_nm
     csv_path = out_dir / "magnitude_flux.csv"

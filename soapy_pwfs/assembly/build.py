@@ -69,8 +69,11 @@ class Components:
 def build_detector(plan: Plan, shape: tuple[int, int] | None = None) -> Detector:
     """The detector that ``detector.type`` names, for a ``(ny, nx)`` frame (default: the
     sensor's frame)."""
+    shape = plan.wfs.frame_shape if shape is None else shape
     try:
-        return plan.detector.build(plan.wfs.frame_shape if shape is None else shape)
+        if plan.channels is None:
+            return plan.detector.build(shape)
+        return plan.detector.build(shape, channels=plan.channels)
     except ParameterError as exc:
         raise ConfigError(config_key(exc.parameter, "detector"), exc.reason) from None
     except ValueError as exc:
@@ -104,6 +107,7 @@ def build_optics(
         fft_backend(config) if backend is None else backend,
         config.numerics.kernels,
         int(config.numerics.chunk_mib * 2**20),
+        plan.sampling,
     )
     return pupil, optics
 
@@ -124,6 +128,7 @@ def build_sensor(
         plan.scheme.reduction,
         config.detector.photon_noise if photon_noise is None else photon_noise,
         band_groups=plan.band_groups,
+        sampling=plan.sampling,
     )
 
 
@@ -142,6 +147,10 @@ def calibration_inputs(plan: Plan) -> dict:
     disp = config.dispersion
     # Only a configuration that uses the section records it, so older cache entries stay valid.
     chromatic = {"dispersion": asdict(disp)} if disp.enabled or disp.measured_bands else {}
+    if plan.sampling is not None:  # the samples' photons follow the source spectrum
+        phot = config.photometry
+        chromatic["spectrum"] = [phot.model, phot.temperature_k, phot.spectrum_csv]
+        chromatic["sample_weights"] = np.round(plan.sampling.weights, 12).tolist()
     return json.loads(
         json.dumps(
             chromatic

@@ -156,7 +156,7 @@ def sampling_warnings(
     beside a longer band, the loop holds but the short band's slopes (and its optical
     gains) come from an aliased, phase-wrapped regime.
     """
-    waves = config.wfs.wavelengths_nm
+    waves = wfs.sensed_wavelengths_nm()
     bands = [waves[i] for i in scheme.reduction.sensed_bands(len(waves))]
     pixel_m = config.telescope.diameter_m / wfs.n_phase
     r0_500 = config.atmosphere.r0_500nm_m

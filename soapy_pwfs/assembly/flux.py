@@ -7,14 +7,15 @@ import numpy as np
 from soapy_pwfs.config.checks import band_widths_nm
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError, ParameterError
-from soapy_pwfs.photometry import photons_per_frame
+from soapy_pwfs.photometry import SpectrumTable, photons_per_frame
 
 
-def photons_per_band(config: SimulationConfig) -> np.ndarray:
+def photons_per_band(config: SimulationConfig, spectrum: SpectrumTable | None = None) -> np.ndarray:
     """Mean photons per frame per band entering the WFS of a configuration.
 
     ``photometry.photons_per_frame`` when given (one per band since the loader), else
-    :func:`~soapy_pwfs.photometry.photons_per_frame` of the guide star.
+    :func:`~soapy_pwfs.photometry.photons_per_frame` of the guide star (``spectrum``:
+    the ``photometry.spectrum_csv`` table of ``model: table``, read by the caller).
 
     Raises
     ------
@@ -36,6 +37,7 @@ def photons_per_band(config: SimulationConfig) -> np.ndarray:
             throughput=phot.throughput,
             temperature_k=phot.temperature_k,
             reference_band=phot.reference_band,
+            spectrum=spectrum,
         )
     except ParameterError as exc:
         raise ConfigError(f"photometry.{exc.parameter}", exc.reason) from None

@@ -28,12 +28,20 @@ from soapy_pwfs.assembly.checks import (
     sampling_warnings,
 )
 from soapy_pwfs.assembly.flux import detected_photons_per_band, photons_per_band
+from soapy_pwfs.assembly.spectrum import (
+    source_shape,
+    source_spectrum_table,
+    spectral_channels,
+    weighted_sampling,
+)
 from soapy_pwfs.config import loader
 from soapy_pwfs.config.checks import band_widths_nm
 from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.detectors.energy import SpectralChannels
 from soapy_pwfs.families import detector_member, wfs_member
 from soapy_pwfs.families.protocols import DetectorMember, WavefrontSensorMember
 from soapy_pwfs.families.schemes import Scheme, control_scheme
+from soapy_pwfs.optics.spectral import SpectralSampling
 from soapy_pwfs.stream.builders import frame_builder_warnings, uses_stream, validate_frame_builder
 
 
@@ -57,6 +65,12 @@ class Plan:
         The same times the quantum efficiency (mean detected photons per frame).
     band_groups : numpy.ndarray or None
         Measured bin of each simulated band, or None (one bin per band).
+    sampling : SpectralSampling or None
+        The wavelength samples inside the bands (``wfs.spectral_samples``) with the
+        source spectrum's photon shares, or None (each band at its centre).
+    channels : SpectralChannels or None
+        Each sample's true spectrum, for an energy-resolving detector; None without
+        samples.
     warnings : tuple of str
         Advice that does not stop a run (results of record come only from plans
         without warnings).
@@ -69,6 +83,8 @@ class Plan:
     photons_per_band: np.ndarray
     detected_per_band: np.ndarray
     band_groups: np.ndarray | None
+    sampling: SpectralSampling | None
+    channels: SpectralChannels | None
     warnings: tuple[str, ...]
 
     @property
@@ -108,8 +124,11 @@ def resolve(config: SimulationConfig) -> Plan:
     check_modal_gains(config)
     validate_frame_builder(config, wfs.modulation_points())
     groups = band_groups(config, detector)
-    photons = photons_per_band(config)
+    table = source_spectrum_table(config)
+    photons = photons_per_band(config, table)
     photons.setflags(write=False)
+    shape = source_shape(config, table)
+    sampling = weighted_sampling(wfs.sampling, shape)
     detected = detected_photons_per_band(config, photons)
     detected.setflags(write=False)
     warnings = (
@@ -118,7 +137,19 @@ def resolve(config: SimulationConfig) -> Plan:
         + flux_warnings(config, detected, detector)
         + modal_gain_warnings(config)
     )
-    return Plan(config, wfs, detector, scheme, photons, detected, groups, tuple(warnings))
+    channels = spectral_channels(sampling, shape)
+    return Plan(
+        config,
+        wfs,
+        detector,
+        scheme,
+        photons,
+        detected,
+        groups,
+        sampling,
+        channels,
+        tuple(warnings),
+    )
 
 
 def plan_from_dict(data: Mapping[str, Any] | None) -> Plan:

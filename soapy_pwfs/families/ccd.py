@@ -46,8 +46,9 @@ class CCDMember:
         require_finite("detector.read_noise_e", det.read_noise_e, "use 0 for a noiseless readout")
         return cls(det, frame_time_s(config))
 
-    def build(self, shape: tuple[int, int]) -> CCDDetector:
-        """The detector."""
+    def build(self, shape: tuple[int, int], channels=None) -> CCDDetector:
+        """The detector (``channels``: the wavelength samples it receives, each summed
+        into one image with its band's QE; a broadband CCD)."""
         qe = self.settings.quantum_efficiency
         # One QE for every band multiplies the summed image; per-band values weigh
         # each band before the sum (two ways to round, so keep the scalar path).
@@ -56,6 +57,7 @@ class CCDMember:
             self.frame_time_s,
             read_noise_e=self.settings.read_noise_e,
             quantum_efficiency=qe[0] if len(set(qe)) == 1 else list(qe),
+            channel_band=None if channels is None else channels.band,
         )
 
     def cache_key(self) -> dict[str, Any]:

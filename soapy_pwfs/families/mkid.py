@@ -11,7 +11,8 @@ import numpy as np
 from soapy_pwfs.config.checks import band_widths_nm
 from soapy_pwfs.config.registry import DETECTORS
 from soapy_pwfs.config.schema import DetectorConfig, SimulationConfig, spec
-from soapy_pwfs.detectors.mkid import MKIDDetector, resolving_power_at
+from soapy_pwfs.detectors.energy import SpectralChannels, band_confusion, broadband_bin_edges
+from soapy_pwfs.detectors.mkid import MKIDDetector, band_confusion_matrix, resolving_power_at
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.families.checks import frame_time_s, require_finite
 
@@ -81,8 +82,15 @@ class MKIDMember:
             require_finite(f"detector.{key}", getattr(det, key), fix)
         return cls(det, config.wfs.wavelengths_nm, frame_time_s(config), band_widths_nm(config))
 
-    def build(self, shape: tuple[int, int]) -> MKIDDetector:
-        """The detector; its static pixel maps are drawn from ``map_seed``."""
+    def build(
+        self, shape: tuple[int, int], channels: SpectralChannels | None = None
+    ) -> MKIDDetector:
+        """The detector; its static pixel maps are drawn from ``map_seed``.
+
+        ``channels``: the true spectra of the wavelength samples it receives (then each
+        photon's true wavelength is drawn from its sample's sub-interval and the band
+        confusion follows from them); None: one channel per band, flat per nm.
+        """
         s = self.settings
         qe = s.quantum_efficiency
         return MKIDDetector(
@@ -92,7 +100,8 @@ class MKIDMember:
             resolving_power=s.resolving_power,
             reference_wavelength_nm=s.reference_wavelength_nm,
             resolution_scaling=s.resolution_scaling,
-            band_widths_nm=self.band_widths_nm,
+            band_widths_nm=self.band_widths_nm if channels is None else None,
+            channels=channels,
             dead_time_us=s.dead_time_us,
             pixel_yield=s.pixel_yield,
             quantum_efficiency=qe[0] if len(set(qe)) == 1 else list(qe),
@@ -127,6 +136,27 @@ class MKIDMember:
         """Counts without light: dark counts or hot pixels."""
         s = self.settings
         return s.dark_count_rate_hz > 0 or s.hot_pixel_fraction > 0
+
+    def band_confusion(self, channels: SpectralChannels | None = None) -> list[list[float]]:
+        """The band-confusion matrix (rows = true band, columns = measured bin; a row
+        sums to 1 minus what falls outside every bin), from the true spectra
+        ``channels`` of the wavelength samples or, without, flat per nm in each band."""
+        s = self.settings
+        if channels is not None:
+            edges = broadband_bin_edges(*channels.band_ranges_nm())
+            matrix = band_confusion(
+                channels, edges, s.resolving_power, s.reference_wavelength_nm, s.resolution_scaling
+            )
+        else:
+            matrix = band_confusion_matrix(
+                self.wavelengths_nm,
+                None,
+                s.resolving_power,
+                s.reference_wavelength_nm,
+                s.resolution_scaling,
+                self.band_widths_nm,
+            )
+        return np.asarray(matrix).tolist()
 
     def resolving_power_per_band(self, wavelengths_nm: tuple[float, ...]) -> list[float]:
         """R at each band centre."""

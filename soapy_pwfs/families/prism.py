@@ -57,8 +57,13 @@ def check_glasses(config: SimulationConfig) -> None:
             )
 
 
-def band_pupil_offsets(config: SimulationConfig) -> np.ndarray | None:
+def band_pupil_offsets(
+    config: SimulationConfig, wavelengths_nm: np.ndarray | None = None
+) -> np.ndarray | None:
     """Pupil offset of each band (px along x and y), or None when dispersion is off.
+
+    ``wavelengths_nm``: the offsets at these wavelengths instead (each wavelength sample
+    of a broadband band has its own).
 
     Raises
     ------
@@ -73,7 +78,7 @@ def band_pupil_offsets(config: SimulationConfig) -> np.ndarray | None:
     try:
         return band_pupil_offsets_px(
             _prism(config),
-            config.wfs.wavelengths_nm,
+            config.wfs.wavelengths_nm if wavelengths_nm is None else wavelengths_nm,
             reference_wavelength_nm(config),
             pupil_centre_px(config),
             disp.design_wavelength_nm,

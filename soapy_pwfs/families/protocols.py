@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from soapy_pwfs.control.reconstructor import ControlMatrix
+from soapy_pwfs.optics.spectral import SpectralSampling
 
 if TYPE_CHECKING:
     from soapy_pwfs.config.schema import SimulationConfig
@@ -146,6 +147,10 @@ class WavefrontSensorMember(Protocol):
     Config: ClassVar[type]
     #: The key that sets its phase sampling (named by the sampling warning).
     sampling_key: ClassVar[str]
+    #: Wavelength samples it places inside the bands (``wfs.spectral_samples``),
+    #: unweighted, or None (each band at its centre). A type without samples refuses
+    #: ``wfs.spectral_samples`` above 1 in ``from_config``.
+    sampling: SpectralSampling | None
 
     @classmethod
     def from_config(cls, config: SimulationConfig) -> WavefrontSensorMember:
@@ -167,9 +172,15 @@ class WavefrontSensorMember(Protocol):
         ...
 
     def build_optics(
-        self, pupil: np.ndarray, backend: FFTBackend, kernels: str, chunk_bytes: int
+        self,
+        pupil: np.ndarray,
+        backend: FFTBackend,
+        kernels: str,
+        chunk_bytes: int,
+        spectral_sampling: SpectralSampling | None = None,
     ) -> SensorOptics:
-        """Noiseless optics of every band."""
+        """Noiseless optics of every band (``spectral_sampling``: the samples with the
+        source spectrum's photon shares)."""
         ...
 
     def build_signals(self, optics: SensorOptics, alive_mask: np.ndarray) -> SignalModel:
@@ -192,6 +203,11 @@ class WavefrontSensorMember(Protocol):
 
     def sampling_fix(self, needed_pixel_m: float) -> str:
         """How to reach a phase pixel of ``needed_pixel_m`` metres (for the warning)."""
+        ...
+
+    def sensed_wavelengths_nm(self) -> tuple[float, ...]:
+        """The shortest wavelength of each band's light (its centre, or the blue edge
+        of its samples): the phase-sampling rule applies there."""
         ...
 
 

@@ -16,6 +16,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from soapy_pwfs.config.checks import band_widths_nm
 from soapy_pwfs.config.keys import config_key
 from soapy_pwfs.config.registry import WAVEFRONT_SENSORS
 from soapy_pwfs.config.schema import SimulationConfig, WFSConfig, spec
@@ -35,6 +36,7 @@ from soapy_pwfs.optics.geometry import (
 )
 from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
 from soapy_pwfs.optics.slopes import SlopeComputer, valid_pixel_map
+from soapy_pwfs.optics.spectral import SpectralSampling
 from soapy_pwfs.optics.submodulation import SubModulatedPyramid
 
 
@@ -122,7 +124,13 @@ class PyramidMember:
     diameter_m : float
         Telescope diameter, m.
     pupil_offsets_px : numpy.ndarray or None
-        Chromatic pupil offset of each band (detector px, x and y), or None (achromatic).
+        Chromatic pupil offset of each channel (detector px, x and y), or None
+        (achromatic).
+    sampling : SpectralSampling or None
+        Wavelength samples inside the bands (``wfs.spectral_samples``), unweighted (the
+        plan gives them the source spectrum's photon shares); None: one per band.
+    channel_modulations : tuple of BandModulation, optional
+        Per channel (sample): radius, points, field limit; default the bands'.
     """
 
     Config: ClassVar[type] = PyramidWFSConfig
@@ -136,12 +144,18 @@ class PyramidMember:
         modulations: tuple[BandModulation, ...],
         diameter_m: float,
         pupil_offsets_px: np.ndarray | None = None,
+        sampling: SpectralSampling | None = None,
+        channel_modulations: tuple[BandModulation, ...] | None = None,
     ) -> None:
         self.settings = settings
         self.geometry = geometry
         self.modulations = tuple(modulations)
         self.diameter_m = float(diameter_m)
         self.pupil_offsets_px = pupil_offsets_px
+        self.sampling = sampling
+        self.channel_modulations = (
+            self.modulations if channel_modulations is None else tuple(channel_modulations)
+        )
 
     @classmethod
     def from_config(cls, config: SimulationConfig) -> PyramidMember:
@@ -173,10 +187,32 @@ class PyramidMember:
                 wfs.modulation_spacing_lambda_over_d,
                 require_fit=True,
             )
+            sampling = _samples(wfs, band_widths_nm(config))
+            channels = modulations
+            if sampling is not None:  # and so must every wavelength sample's
+                points = wfs.modulation_points
+                channels = band_modulations(
+                    sampling.wavelengths_nm,
+                    config.telescope.diameter_m,
+                    wfs.modulation_arcsec,
+                    geometry,
+                    None if points is None else [points[b] for b in sampling.band_of_sample],
+                    wfs.modulation_spacing_lambda_over_d,
+                    require_fit=True,
+                )
         except ParameterError as exc:
             raise ConfigError(config_key(exc.parameter, "wfs"), exc.reason) from None
+        offsets = band_pupil_offsets(
+            config, None if sampling is None else sampling.wavelengths_nm
+        )
         return cls(
-            wfs, geometry, modulations, config.telescope.diameter_m, band_pupil_offsets(config)
+            wfs,
+            geometry,
+            modulations,
+            config.telescope.diameter_m,
+            offsets,
+            sampling,
+            channels,
         )
 
     @property
@@ -199,8 +235,11 @@ class PyramidMember:
         backend: FFTBackend,
         kernels: str = "numba",
         chunk_bytes: int | None = None,
+        spectral_sampling: SpectralSampling | None = None,
     ) -> PolychromaticPyramid:
-        """One polychromatic pyramid (all bands through one propagator)."""
+        """One polychromatic pyramid (all bands, and their wavelength samples, through
+        one propagator); ``spectral_sampling``: the samples with their photon shares
+        (default the member's own, flat per nm)."""
         s = self.settings
         extra = {} if chunk_bytes is None else {"chunk_bytes": chunk_bytes}
         try:
@@ -216,6 +255,7 @@ class PyramidMember:
                 kernels=kernels,
                 pupil_offset_px=self.pupil_offsets_px,
                 modulation_spacing_lambda_over_d=s.modulation_spacing_lambda_over_d,
+                spectral_sampling=self.sampling if spectral_sampling is None else spectral_sampling,
                 **extra,
             )
         except ParameterError as exc:
@@ -237,6 +277,8 @@ class PyramidMember:
         made before those options existed stay valid)."""
         wfs = asdict(self.settings)
         wfs.pop("type", None)  # the one type of the entries made before the family
+        if self.sampling is None:
+            wfs.pop("spectral_samples", None)  # the model of entries made before samples
         if wfs.get("focal_sampling") is None:
             wfs.pop("focal_sampling", None)
         if wfs.get("pupil_edge") == "binary":
@@ -265,17 +307,46 @@ class PyramidMember:
             "focal_field_lambda_over_d": g.field_of_view_lambda_over_d,
             "pupil_edge": self.settings.pupil_edge,
         }
-        return {"sampling": sampling, "bands": bands}
+        out = {"sampling": sampling, "bands": bands}
+        if self.sampling is not None:
+            out["spectral_samples"] = list(self.settings.spectral_samples)
+            out["sample_wavelengths_nm"] = [m.wavelength_nm for m in self.channel_modulations]
+            out["sample_modulation_points"] = [
+                m.n_modulation_points for m in self.channel_modulations
+            ]
+        return out
 
     def modulation_points(self) -> tuple[int, ...]:
-        """Points on the modulation circle of each band."""
-        return tuple(m.n_modulation_points for m in self.modulations)
+        """Points on the modulation circle of each channel (band, or wavelength sample)."""
+        return tuple(m.n_modulation_points for m in self.channel_modulations)
+
+    def sensed_wavelengths_nm(self) -> tuple[float, ...]:
+        """The shortest wavelength each band senses: its centre, or the blue edge of its
+        sub-intervals when it is sampled (its light reaches there)."""
+        waves = list(self.settings.wavelengths_nm)
+        if self.sampling is None:
+            return tuple(waves)
+        s = self.sampling
+        return tuple(
+            float(s.lower_nm[s.band_of_sample == b].min())
+            if np.count_nonzero(s.band_of_sample == b) > 1
+            else waves[b]
+            for b in range(len(waves))
+        )
 
     def sampling_fix(self, needed_pixel_m: float) -> str:
         """The ``wfs.oversampling`` that gives phase pixels of at most ``needed_pixel_m``."""
         n_det = self.settings.detector_pupil_px
         needed = max(1, int(np.ceil(self.diameter_m / needed_pixel_m / n_det - 1e-9)))
         return f"Use wfs.oversampling >= {needed} for results of record."
+
+
+def _samples(wfs: PyramidWFSConfig, widths_nm: tuple[float, ...]) -> SpectralSampling | None:
+    """The wavelength samples of ``wfs.spectral_samples`` (None: one per band)."""
+    counts = tuple(wfs.spectral_samples)
+    if max(counts) == 1:
+        return None
+    return SpectralSampling.from_bands(wfs.wavelengths_nm, widths_nm, counts)
 
 
 def slope_signals(

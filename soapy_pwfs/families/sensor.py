@@ -15,6 +15,7 @@ from collections.abc import Callable
 import numpy as np
 
 from soapy_pwfs.families.protocols import BandReduction, Detector, SensorOptics, SignalModel
+from soapy_pwfs.optics.spectral import SpectralSampling
 
 ProgressCallback = Callable[[int, int], None]
 
@@ -40,6 +41,17 @@ class PolychromaticSensor:
         Measured band of each detected band: detected frames are summed into these
         groups before the reduction (an MKID whose energy bins hold several simulated
         sub-bands). None: one measured band per detected band.
+    sampling : SpectralSampling, optional
+        The wavelength samples inside the bands with their photon shares: the detector
+        then receives one image per sample (``optics.channel_intensities``), each with
+        its band's photons times its share. None: one image per band.
+
+    Notes
+    -----
+    A detector with dead time (``dead_time_s > 0`` and ``expected_counts_modulated``)
+    behind optics that give each modulation point's image (``point_intensities``)
+    sees the light point by point through the modulation cycle: the dead-time loss
+    follows each pixel's instantaneous rate, not the cycle mean (docs/broadband.md).
     """
 
     def __init__(
@@ -51,14 +63,17 @@ class PolychromaticSensor:
         reduction: BandReduction,
         photon_noise: bool = True,
         band_groups: np.ndarray | None = None,
+        sampling: SpectralSampling | None = None,
     ) -> None:
         self.band_groups = None if band_groups is None else np.asarray(band_groups, dtype=int)
         self.optics = optics
         self.signals = signals
         self.detector = detector
+        self.sampling = sampling
         self.photons_per_band = np.asarray(photons_per_band, dtype=float)
         self.reduction = reduction
         self.photon_noise = bool(photon_noise)
+        self._modulated = _ModulatedDetection.of(optics, detector)
         # Calibration (reference slopes, interaction matrix) is noiseless and normalised,
         # so a linear detector makes it independent of the absolute flux. Without any
         # light it uses one photon per band, as an internal calibration source would.
@@ -88,6 +103,22 @@ class PolychromaticSensor:
         n = self.signals.n_slopes
         return [slice(i * n, (i + 1) * n) for i in range(self.n_channels)]
 
+    @property
+    def photons_per_channel(self) -> np.ndarray:
+        """Mean photons per frame of each image the detector receives (band or sample)."""
+        return self._channel_flux(self.photons_per_band)
+
+    def _channel_flux(self, per_band: np.ndarray) -> np.ndarray:
+        if self.sampling is None:
+            return per_band
+        return per_band[self.sampling.band_of_sample] * self.sampling.weights
+
+    def _images(self, opd_nm: np.ndarray) -> np.ndarray:
+        """(N, channel, y, x) noiseless images of the detector's channels."""
+        if self.sampling is None:
+            return self.optics.intensities(opd_nm)
+        return self.optics.channel_intensities(opd_nm)
+
     def expected_frames(
         self, opd_nm: np.ndarray, photons_per_band: np.ndarray | None = None
     ) -> np.ndarray:
@@ -96,8 +127,11 @@ class PolychromaticSensor:
         ``photons_per_band`` defaults to the sensor's flux.
         """
         flux = self.photons_per_band if photons_per_band is None else photons_per_band
-        images = self.optics.intensities(opd_nm)
-        photons = images * flux[None, :, None, None]
+        flux = self._channel_flux(np.asarray(flux, dtype=float))
+        if self._modulated is not None:
+            opds = np.asarray(opd_nm).reshape(-1, *np.shape(opd_nm)[-2:])
+            return self._grouped(np.stack([self._modulated.expected(opd, flux) for opd in opds]))
+        photons = self._images(opd_nm) * flux[None, :, None, None]
         return self._grouped(np.stack([self.detector.expected_counts(p) for p in photons]))
 
     def _grouped(self, frames: np.ndarray) -> np.ndarray:
@@ -148,14 +182,22 @@ class PolychromaticSensor:
         return self.detect(photons, rng)
 
     def photons(self, opd_nm: np.ndarray) -> np.ndarray:
-        """Mean photons per pixel arriving at the detector, (band, y, x) (the optics)."""
-        return self.optics.intensity(opd_nm) * self.photons_per_band[:, None, None]
+        """Mean photons per pixel arriving at the detector, (channel, y, x) (the optics);
+        with dead time (point, y, x): each modulation point's, as if it lasted the frame."""
+        if self._modulated is not None:
+            return self._modulated.point_photons(opd_nm, self.photons_per_channel)
+        if self.sampling is None:
+            return self.optics.intensity(opd_nm) * self.photons_per_band[:, None, None]
+        images = self.optics.channel_intensities(np.asarray(opd_nm)[None])[0]
+        return images * self.photons_per_channel[:, None, None]
 
     def detect(
         self, photons: np.ndarray, rng: np.random.Generator
     ) -> tuple[np.ndarray, np.ndarray]:
         """Detector frame and slopes from the photons of :meth:`photons`."""
-        if self.photon_noise:
+        if self._modulated is not None:
+            frames = self._modulated.detect(photons, rng if self.photon_noise else None)
+        elif self.photon_noise:
             frames = self.detector.detect(photons, rng)
         else:
             frames = self.detector.expected_counts(photons)
@@ -206,3 +248,50 @@ class PolychromaticSensor:
         reduce = self.reduction.reduce
         variance = reduce(self.detector.count_variance(self.reference_frames))
         return self.signals.noise_variance(reduce(self.reference_frames), variance).reshape(-1)
+
+
+class _ModulatedDetection:
+    """Detection with dead time, point by point through the modulation cycle.
+
+    The instantaneous rate of a pixel follows the modulation (the PSF sweeps the pupil
+    images): the non-paralyzable loss is computed for each time slice of the cycle and
+    summed, which the cycle-mean rate under-counts at the bright end.
+    """
+
+    def __init__(self, optics, detector) -> None:
+        from soapy_pwfs.optics.submodulation import modulation_slices
+
+        self.optics = optics
+        self.detector = detector
+        self.point_channel = optics.propagator.band_of_point
+        self.slices = modulation_slices(optics.n_modulation_points)
+
+    @classmethod
+    def of(cls, optics, detector) -> _ModulatedDetection | None:
+        """The modulated detection when the detector has dead time and the optics give
+        each point's image; else None."""
+        dead = float(getattr(detector, "dead_time_s", 0.0)) > 0.0
+        if dead and hasattr(detector, "expected_counts_modulated") and hasattr(
+            optics, "point_intensities"
+        ):
+            return cls(optics, detector)
+        return None
+
+    def point_photons(self, opd_nm: np.ndarray, flux: np.ndarray) -> np.ndarray:
+        """(point, y, x) photons of each modulation point if it lasted the frame."""
+        images = self.optics.point_intensities(np.asarray(opd_nm)[None])[0]
+        return images * flux[self.point_channel, None, None]
+
+    def expected(self, opd_nm: np.ndarray, flux: np.ndarray) -> np.ndarray:
+        """(band, y, x) mean counts of one OPD."""
+        return self.detector.expected_counts_modulated(
+            self.point_photons(opd_nm, flux), self.point_channel, *self.slices
+        )
+
+    def detect(self, point_photons: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """One frame from :meth:`point_photons` (expected counts when ``rng`` is None)."""
+        if rng is None:
+            return self.detector.expected_counts_modulated(
+                point_photons, self.point_channel, *self.slices
+            )
+        return self.detector.detect_modulated(point_photons, self.point_channel, *self.slices, rng)

@@ -65,7 +65,7 @@ class PhotonStreamSource:
         self.builder = make_frame_builder(config, shape, n_bands)
         self.frame_builder = fb.type
         self.initial_frames = np.zeros((n_bands, *shape))
-        self.photons_per_substep = c.photons_per_band[:, None, None] / self.n_substeps
+        self.photons_per_substep = c.sensor.photons_per_channel[:, None, None] / self.n_substeps
         self.latency_substeps = fb.latency_us * 1e-6 / self.substep_s
         self.frame_rows: list[tuple[float, float, int, int]] = []
         self.detected_per_cycle = np.zeros(n_cycles, dtype=np.int64)

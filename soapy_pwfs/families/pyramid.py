@@ -202,9 +202,7 @@ class PyramidMember:
                 )
         except ParameterError as exc:
             raise ConfigError(config_key(exc.parameter, "wfs"), exc.reason) from None
-        offsets = band_pupil_offsets(
-            config, None if sampling is None else sampling.wavelengths_nm
-        )
+        offsets = band_pupil_offsets(config, None if sampling is None else sampling.wavelengths_nm)
         return cls(
             wfs,
             geometry,

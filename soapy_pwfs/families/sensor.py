@@ -271,8 +271,10 @@ class _ModulatedDetection:
         """The modulated detection when the detector has dead time and the optics give
         each point's image; else None."""
         dead = float(getattr(detector, "dead_time_s", 0.0)) > 0.0
-        if dead and hasattr(detector, "expected_counts_modulated") and hasattr(
-            optics, "point_intensities"
+        if (
+            dead
+            and hasattr(detector, "expected_counts_modulated")
+            and hasattr(optics, "point_intensities")
         ):
             return cls(optics, detector)
         return None

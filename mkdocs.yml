@@ -75,6 +75,7 @@ nav:
       - Modal gains and error budget: error_budget.md
       - Photon stream: photon_stream.md
       - Chromatic dispersion: dispersion.md
+      - Broadband MKID: broadband.md
   - Engineering:
       - Architecture: architecture.md
       - Performance: performance.md

@@ -25,8 +25,6 @@ import sys
 import time
 from pathlib import Path
 
-import yaml
-
 from soapy_pwfs import preflight
 from soapy_pwfs.errors import ConfigError, OutputError, ParameterError
 
@@ -39,6 +37,39 @@ EXIT_SIGTERM = 143
 
 #: The signal that stopped this process (SIGINT or SIGTERM), set by the handler.
 _stop_signal: list[int] = []
+
+
+def _write(stream, text: str) -> None:
+    """Write and flush ``text``, surviving a reader that went away (``... | head``).
+
+    A closed pipe (EPIPE) must not turn a finished, saved run into a failure: the
+    stream is pointed at /dev/null (so no later write or the flush at exit fails) and
+    the command goes on to its real exit status.
+    """
+    if id(stream) in _closed_streams:
+        return
+    try:
+        stream.write(text)
+        stream.flush()
+    except BrokenPipeError:
+        _closed_streams.add(id(stream))
+        import os
+
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, stream.fileno())
+            os.close(devnull)
+        except (OSError, ValueError, AttributeError):
+            pass  # not a file descriptor (a test's capture): skipping writes is enough
+
+
+#: Streams whose reader went away (by id); written to no more.
+_closed_streams: set[int] = set()
+
+
+def _say(*parts: object, file=None) -> None:
+    """``print`` through :func:`_write` (stdout unless ``file``)."""
+    _write(file or sys.stdout, " ".join(str(p) for p in parts) + "\n")
 
 
 class UsageError(ConfigError):
@@ -72,30 +103,28 @@ class Progress:
         if self.tty:
             if now - self._last > 0.2 or done == total:
                 bar = "#" * int(30 * frac)
-                self.stream.write(f"\r{self.label} [{bar:<30}] {text[len(self.label) + 1 :]}")
+                end = "\n" if done == total else ""
+                _write(
+                    self.stream, f"\r{self.label} [{bar:<30}] {text[len(self.label) + 1 :]}{end}"
+                )
                 self._last = now
-                if done == total:
-                    self.stream.write("\n")
-                self.stream.flush()
         else:
             decile = int(10 * frac)
             if decile != self._last_decile:
                 self._last_decile = decile
-                self.stream.write(text + "\n")
-                self.stream.flush()
+                _write(self.stream, text + "\n")
 
 
 def _yaml_value(key: str, text: str, option: str = "--set"):
-    """A value typed on the command line, read as YAML (``1e-6`` is a number)."""
-    from soapy_pwfs.config.loader import number_from_text
+    """A value typed on the command line, read as YAML (``1e-6`` is a number).
 
-    try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        problem = getattr(exc, "problem", None) or "invalid YAML"
-        raise ConfigError(
-            key, f"{option} value {text!r} is not valid YAML ({problem}); quote it or fix it"
-        ) from None
+    Read by the configuration's own strict reader: bounded size and aliases, and an
+    error that names ``key`` and quotes the value cut short.
+    """
+    from soapy_pwfs.config.loader import number_from_text
+    from soapy_pwfs.config.strict_yaml import load_text, short_repr
+
+    value = load_text(text, f"{option} value {short_repr(text)}", key)
     return number_from_text(value)
 
 
@@ -111,7 +140,7 @@ def _parse_overrides(pairs: list[str], option: str = "--set") -> dict:
 
 
 def _warn(line: str) -> None:
-    print(f"soapy_pwfs: warning: {line}", file=sys.stderr)
+    _say(f"soapy_pwfs: warning: {line}", file=sys.stderr)
 
 
 def _load(args) -> object:
@@ -138,21 +167,21 @@ def cmd_info(args) -> int:
     config = _load(args)
     info = derived_quantities(config)
     if args.json:
-        print(json.dumps(info, indent=2))
+        _say(json.dumps(info, indent=2))
         return 0
     s = info["sampling"]
-    print(f"config: {args.config}  ({config.name})")
-    print(
+    _say(f"config: {args.config}  ({config.name})")
+    _say(
         f"sampling: {s['phase_px_across_pupil']} phase px across the pupil "
         f"({s['phase_pixel_m'] * 100:.1f} cm), {s['detector_pupil_px']} detector px per pupil, "
         f"detector {s['detector_frame_px']}x{s['detector_frame_px']}, FFT {s['fft_size_px']}^2"
     )
-    print(
+    _say(
         f"focal plane: {s['focal_px_per_lambda_over_d']:.2f} px per lambda/D, field "
         f"{s['focal_field_lambda_over_d']:g} lambda/D across (every band)"
     )
-    print(f"modulation: {config.wfs.modulation_arcsec:g} arcsec on sky")
-    print(
+    _say(f"modulation: {config.wfs.modulation_arcsec:g} arcsec on sky")
+    _say(
         f"{'band nm':>8} {'r0 m':>7} {'l/D mas':>8} {'mod l/D':>8} {'points':>6} "
         f"{'photons/frame':>14} {'R':>6}"
     )
@@ -164,14 +193,14 @@ def cmd_info(args) -> int:
             if b["resolving_power"] == float("inf")
             else f"{b['resolving_power']:.1f}"
         )
-        print(
+        _say(
             f"{b['wavelength_nm']:8.0f} {b['r0_m']:7.3f} {b['lambda_over_d_arcsec'] * 1e3:8.2f} "
             f"{b['modulation_lambda_over_d']:8.2f} {b['modulation_points']:6d} "
             f"{b['photons_per_frame']:14.4g} {r:>6}"
         )
     sci = info["science"]
     budget = info["fitting_error_budget"]
-    print(
+    _say(
         f"science: {sci['wavelength_nm']:g} nm, r0 {sci['r0_m']:.3f} m, "
         f"D/r0 {sci['d_over_r0']:.1f}; "
         f"{info['dm_modes']} KL modes: fitting {budget['fitting_rad2']:.3f} rad^2, servo "
@@ -179,7 +208,7 @@ def cmd_info(args) -> int:
         "(Kolmogorov budget without noise or aliasing; a simulated loop with a finite "
         "outer scale and phase sampling usually does better)"
     )
-    print(
+    _say(
         f"scheme: {control_scheme(config).name}, detector: {config.detector.type}, "
         f"gain {config.control.gain:g}, delay {config.control.delay_frames} frame(s)"
     )
@@ -206,10 +235,10 @@ def cmd_run(args) -> int:
     derived = derived_quantities(config)
     out = Path(args.out) if args.out else Path("runs") / f"{config.name}_seed{config.seed}"
     check_run_folder(out, run_folder_bytes(config, derived))  # before anything is computed
-    print(f"soapy_pwfs run: {args.config} -> {out}", file=sys.stderr)
+    _say(f"soapy_pwfs run: {args.config} -> {out}", file=sys.stderr)
     t0 = time.perf_counter()
     sim = Simulation(config, progress=Progress("calibration (modes)"))
-    print(
+    _say(
         f"set-up {time.perf_counter() - t0:.1f} s "
         f"({', '.join(f'{k} {v:.1f}' for k, v in sim.components.timings_s.items())})",
         file=sys.stderr,
@@ -229,7 +258,7 @@ def cmd_run(args) -> int:
         # The disk filled up (or the folder went) while the run was being written:
         # the numbers of the finished run still reach the user.
         rescued = json.dumps({"out": str(out), "seed": config.seed, **summary}, default=str)
-        print(
+        _say(
             f"soapy_pwfs: the run finished but was not saved; its summary: {rescued}",
             file=sys.stderr,
         )
@@ -240,13 +269,13 @@ def cmd_run(args) -> int:
             "their slopes are 0 and the loop held its command"
         )
     if result.interrupted:
-        print(
+        _say(
             f"interrupted after {len(result.strehl)} frames: those frames are saved in {out}",
             file=sys.stderr,
         )
     if "note" in summary:
-        print(f"soapy_pwfs: {summary['note']}", file=sys.stderr)
-    print(
+        _say(f"soapy_pwfs: {summary['note']}", file=sys.stderr)
+    _say(
         f"long-exposure Strehl {_fmt(summary['long_exposure_strehl'], '.4f')} at "
         f"{config.science.wavelength_nm:g} nm, residual "
         f"{_fmt(summary['residual_rms_nm_mean'], '.1f')} nm RMS, "
@@ -267,8 +296,8 @@ def cmd_bench(args) -> int:
     if getattr(args, "stream", False):
         out = args.out if args.out != DEFAULT_BENCH_OUT else "benchmarks/results/bench_stream.json"
         preflight.check_output_file(Path(out), suffixes=(".json",))
-        result = run_stream_benchmark(out, report=lambda line: print(line, file=sys.stderr))
-        print(json.dumps(result["summary"], indent=2))
+        result = run_stream_benchmark(out, report=lambda line: _say(line, file=sys.stderr))
+        _say(json.dumps(result["summary"], indent=2))
         return EXIT_OK
     preflight.check_output_file(Path(args.out), suffixes=(".json",))
     result = run_benchmarks(
@@ -276,9 +305,9 @@ def cmd_bench(args) -> int:
         quick=args.quick,
         out=args.out,
         peers=args.peers,
-        report=lambda line: print(line, file=sys.stderr),
+        report=lambda line: _say(line, file=sys.stderr),
     )
-    print(json.dumps(result["summary"], indent=2))
+    _say(json.dumps(result["summary"], indent=2))
     return 0
 
 
@@ -313,7 +342,7 @@ def cmd_sweep(args) -> int:
         frames=args.frames,
         variants=variants,
         scheduler=args.scheduler,
-        progress=lambda line: print(line, file=sys.stderr),
+        progress=lambda line: _say(line, file=sys.stderr),
         overrides=_parse_overrides(args.set),
         store=args.store,
     )
@@ -321,8 +350,8 @@ def cmd_sweep(args) -> int:
         from soapy_pwfs.analysis.sweep_figures import plot_sweep
 
         for path in plot_sweep(Path(args.out)):
-            print(f"figure: {path}", file=sys.stderr)
-    print(f"wrote {len(table)} rows to {Path(args.out) / 'results.csv'}")
+            _say(f"figure: {path}", file=sys.stderr)
+    _say(f"wrote {len(table)} rows to {Path(args.out) / 'results.csv'}")
     return 0
 
 
@@ -347,13 +376,13 @@ def cmd_paper(args) -> int:
             out=out,
             overrides=overrides,
             scheduler=args.scheduler,
-            progress=lambda line: print(line, file=sys.stderr),
+            progress=lambda line: _say(line, file=sys.stderr),
             tables_only=args.tables_only,
             store=args.store,
             only_variants=variants,
         )
         for path in paths:
-            print(f"wrote {path}")
+            _say(f"wrote {path}")
     return 0
 
 
@@ -364,7 +393,7 @@ def cmd_flux(args) -> int:
     config = _load(args)
     preflight.check_output_dir(Path(args.out))
     for path in magnitude_flux_figure(config, Path(args.out)):
-        print(f"wrote {path}")
+        _say(f"wrote {path}")
     return 0
 
 
@@ -381,7 +410,7 @@ def cmd_gains(args) -> int:
     except (ValueError, KeyError) as exc:
         raise ConfigError(args.run, str(exc)) from None
     for path in paths:
-        print(f"wrote {path}")
+        _say(f"wrote {path}")
     return 0
 
 
@@ -395,7 +424,7 @@ def cmd_plot(args) -> int:
         raise ConfigError("--smooth", f"must be >= 1 frame (got {args.smooth})")
     preflight.check_output_file(Path(args.out), suffixes=(".png", ".pdf", ".svg"))
     path = compare_runs([Path(r) for r in args.runs], Path(args.out), smooth=args.smooth)
-    print(f"wrote {path}")
+    _say(f"wrote {path}")
     return 0
 
 
@@ -412,10 +441,10 @@ def cmd_cache(args) -> int:
         )
     files = sorted(root.glob("*")) if root.exists() else []
     size = sum(f.stat().st_size for f in files if f.is_file())
-    print(f"cache: {root} ({len(files)} files, {size / 2**20:.1f} MiB)")
+    _say(f"cache: {root} ({len(files)} files, {size / 2**20:.1f} MiB)")
     if args.clear and root.exists():
         shutil.rmtree(root)
-        print("cleared")
+        _say("cleared")
     return 0
 
 
@@ -427,7 +456,7 @@ def cmd_soapy(args) -> int:
     try:
         from soapy_pwfs import soapy_plugin
     except ImportError as exc:
-        print(f"soapy_pwfs: {exc}", file=sys.stderr)
+        _say(f"soapy_pwfs: {exc}", file=sys.stderr)
         return 2
     overrides = _parse_overrides(args.set)
     if args.frames is not None:
@@ -437,16 +466,16 @@ def cmd_soapy(args) -> int:
     except soapy_plugin.confParse.ConfigurationError as exc:  # Soapy's own config errors
         if isinstance(exc, ConfigError):
             raise
-        print(f"soapy_pwfs: Soapy configuration error: {exc}", file=sys.stderr)
+        _say(f"soapy_pwfs: Soapy configuration error: {exc}", file=sys.stderr)
         return 2
-    print(f"Soapy {soapy_plugin.soapy.__version__}, WFS: {', '.join(result.wfs_types)}")
+    _say(f"Soapy {soapy_plugin.soapy.__version__}, WFS: {', '.join(result.wfs_types)}")
     for i, strehl in enumerate(result.long_strehl):
         wavelength_nm = float(sim.config.scis[i].wavelength) * 1e9
-        print(
+        _say(
             f"science camera {i}: long-exposure Strehl at {wavelength_nm:.0f} nm "
             f"after {result.frames} frames: {strehl:.3f}"
         )
-    print(f"set-up {result.setup_s:.1f} s, loop {result.seconds_per_frame * 1e3:.1f} ms/frame")
+    _say(f"set-up {result.setup_s:.1f} s, loop {result.seconds_per_frame * 1e3:.1f} ms/frame")
     return 0
 
 
@@ -463,9 +492,9 @@ def cmd_dispersion(args) -> int:
     result = compute_study(study)
     paths = write_study(study, result, Path(args.out))
     for line in format_summary(result, study.limit_px):
-        print(line)
+        _say(line)
     for path in paths:
-        print(f"wrote {path}")
+        _say(f"wrote {path}")
     return 0
 
 
@@ -678,7 +707,9 @@ def _add_cache_command(sub, common: argparse.ArgumentParser) -> None:
 
 def _add_soapy_command(sub, common: argparse.ArgumentParser) -> None:
     """``soapy_pwfs soapy``."""
-    p = sub.add_parser("soapy", help="run a Soapy YAML with our WFS plugged in (needs soapy)")
+    p = sub.add_parser(
+        "soapy", parents=[common], help="run a Soapy YAML with our WFS plugged in (needs soapy)"
+    )
     p.add_argument("config", help="Soapy YAML (e.g. conf/soapy/mkid_pwfs.yaml)")
     _add_set_option(p, "override a Soapy key, e.g. --set WFS.0.scheme=summed --set nIters=100")
     p.add_argument("--frames", type=int, help="loop frames (Soapy's nIters)")
@@ -686,8 +717,15 @@ def _add_soapy_command(sub, common: argparse.ArgumentParser) -> None:
     p.set_defaults(func=cmd_soapy)
 
 
+#: Longest error line (characters): no value's repr turns it into pages.
+MAX_ERROR_CHARS = 400
+
+
 def _one_line(text: str) -> str:
-    return " ".join(str(text).split()) or "(no message)"
+    line = " ".join(str(text).split()) or "(no message)"
+    if len(line) > MAX_ERROR_CHARS:
+        line = f"{line[:MAX_ERROR_CHARS]}... (cut: {len(line)} characters)"
+    return line
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -706,6 +744,7 @@ def main(argv: list[str] | None = None) -> int:
         raise KeyboardInterrupt
 
     _stop_signal.clear()
+    _closed_streams.clear()
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -720,24 +759,24 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ParameterError) as exc:
         if debug:
             raise
-        print(f"soapy_pwfs: error: {_one_line(exc)}", file=sys.stderr)
+        _say(f"soapy_pwfs: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except OutputError as exc:
         if debug:
             raise
-        print(f"soapy_pwfs: output error: {_one_line(exc)}", file=sys.stderr)
+        _say(f"soapy_pwfs: output error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_OUTPUT
     except KeyboardInterrupt:
         if debug:
             import traceback
 
             traceback.print_exc()
-        print("soapy_pwfs: interrupted", file=sys.stderr)
+        _say("soapy_pwfs: interrupted", file=sys.stderr)
         return _interrupted_status()
     except Exception as exc:
         if debug:
             raise
-        print(
+        _say(
             f"soapy_pwfs: internal error: {type(exc).__name__}: {_one_line(exc)} "
             "(rerun with --debug for the traceback and please report it)",
             file=sys.stderr,
@@ -746,6 +785,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        for stream in (sys.stdout, sys.stderr):  # a reader gone now must not fail the exit
+            _write(stream, "")
 
 
 if __name__ == "__main__":  # pragma: no cover

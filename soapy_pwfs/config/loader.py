@@ -15,6 +15,7 @@ from typing import Any
 import yaml
 
 from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.config.strict_yaml import MAX_TEXT_BYTES, load_text, short_repr
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.families.registry import REGISTRIES
 
@@ -89,15 +90,36 @@ def _suggest(name: str, cls: type, prefix: str) -> str:
 
 
 def _describe(value: Any) -> str:
-    return f"{value!r} ({type(value).__name__})"
+    return f"{short_repr(value)} ({type(value).__name__})"
+
+
+#: Largest magnitude of an integer key: what numpy's int64 holds.
+INT_LIMIT = 2**63 - 1
+
+
+def _field_default(f: dataclasses.Field) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return dataclasses.MISSING
+
+
+def _infinity_allowed(f: dataclasses.Field) -> bool:
+    """A float key may be infinite only where its default is (``resolving_power: .inf``)."""
+    default = _field_default(f)
+    values = default if isinstance(default, tuple) else (default,)
+    return any(isinstance(v, float) and math.isinf(v) for v in values)
 
 
 def _check_bounds(key: str, value: Any, meta: Mapping[str, Any]) -> None:
     unit = f" {meta['unit']}" if meta.get("unit") else ""
     if "choices" in meta and value not in meta["choices"]:
-        close = difflib.get_close_matches(str(value), meta["choices"], n=1)
+        close = difflib.get_close_matches(str(value)[:100], meta["choices"], n=1)
         hint = f"; did you mean '{close[0]}'?" if close else ""
-        raise ConfigError(key, f"must be one of {list(meta['choices'])} (got {value!r}){hint}")
+        raise ConfigError(
+            key, f"must be one of {list(meta['choices'])} (got {short_repr(value)}){hint}"
+        )
     if "registry" in meta:
         REGISTRIES[meta["registry"]].get(value, key)
     if isinstance(value, float) and math.isnan(value):
@@ -109,17 +131,19 @@ def _check_bounds(key: str, value: Any, meta: Mapping[str, Any]) -> None:
         ("le", lambda v, b: v <= b, "<="),
     ):
         if op in meta and isinstance(value, (int, float)) and not test(value, meta[op]):
-            raise ConfigError(key, f"must be {word} {meta[op]}{unit} (got {value!r})")
+            raise ConfigError(key, f"must be {word} {meta[op]}{unit} (got {short_repr(value)})")
 
 
-def _coerce(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
+def _coerce(
+    key: str, value: Any, hint: Any, meta: Mapping[str, Any], allow_inf: bool = False
+) -> Any:
     origin = typing.get_origin(hint)
     args = typing.get_args(hint)
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
         non_none = [a for a in args if a is not type(None)]
-        return _coerce(key, value, non_none[0], meta)
+        return _coerce(key, value, non_none[0], meta, allow_inf)
     if dataclasses.is_dataclass(hint):
         if not isinstance(value, Mapping):
             raise ConfigError(key, f"must be a mapping of keys (got {_describe(value)})")
@@ -133,7 +157,7 @@ def _coerce(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
             raise ConfigError(key, "must be a list of mappings")
         if not items:
             raise ConfigError(key, "must not be empty")
-        return tuple(_coerce(f"{key}[{i}]", v, item, meta) for i, v in enumerate(items))
+        return tuple(_coerce(f"{key}[{i}]", v, item, meta, allow_inf) for i, v in enumerate(items))
     if hint is bool:
         if not isinstance(value, bool):
             raise ConfigError(key, f"must be true or false (got {_describe(value)})")
@@ -141,9 +165,7 @@ def _coerce(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
     if hint in (int, float):
         value = number_from_text(value)
     if hint is int:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
-            raise ConfigError(key, f"must be an integer (got {_describe(value)})")
-        value = int(value)
+        value = coerce_integer(key, value)
     elif hint is float:
         if isinstance(value, str) and value.strip().lower() in ("inf", "+inf", "infinity"):
             value = math.inf
@@ -151,12 +173,45 @@ def _coerce(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
             unit = meta.get("unit")
             hint_unit = f" in {unit} (the unit is in the key name)" if unit else ""
             raise ConfigError(key, f"must be a number{hint_unit} (got {_describe(value)})")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an int beyond float range (10**400 written out)
+            raise ConfigError(
+                key, f"is too large to be a number (got {short_repr(value)})"
+            ) from None
+        if math.isinf(value) and not allow_inf:
+            raise ConfigError(key, f"must be finite ({_not_finite(value)})")
     elif hint is str:
         if not isinstance(value, str):
             raise ConfigError(key, f"must be a string (got {_describe(value)})")
     _check_bounds(key, value, meta)
     return value
+
+
+def _not_finite(value: float) -> str:
+    if math.isnan(value):
+        return "got NaN"
+    return f"got {value}; numbers beyond 1.8e308, such as 1e400, read as infinity"
+
+
+def coerce_integer(key: str, value: Any) -> int:
+    """An integer key's value: an int, or a float holding a whole number.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``key``: not a number, not whole, NaN, infinite or beyond int64.
+    """
+    value = number_from_text(value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(key, f"must be an integer (got {_describe(value)})")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(key, f"must be a finite integer ({_not_finite(value)})")
+    if value != int(value):
+        raise ConfigError(key, f"must be an integer (got {_describe(value)})")
+    if abs(int(value)) > INT_LIMIT:
+        raise ConfigError(key, f"is out of range (got {short_repr(value)}; at most {INT_LIMIT})")
+    return int(value)
 
 
 def _build(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
@@ -168,13 +223,18 @@ def _build(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
             if _foreign_key(cls, str(name), value, prefix):
                 skipped.add(name)
                 continue
-            raise ConfigError(f"{prefix}{name}", f"unknown key; {_suggest(str(name), cls, prefix)}")
+            shown = str(name) if len(str(name)) <= 80 else short_repr(str(name))
+            raise ConfigError(
+                f"{prefix}{shown}", f"unknown key; {_suggest(str(name)[:100], cls, prefix)}"
+            )
     kwargs = {}
     for name, value in data.items():
         if name in skipped:
             continue
         f = fields[name]
-        kwargs[name] = _coerce(f"{prefix}{name}", value, hints[name], f.metadata)
+        kwargs[name] = _coerce(
+            f"{prefix}{name}", value, hints[name], f.metadata, _infinity_allowed(f)
+        )
     return cls(**kwargs)
 
 
@@ -281,19 +341,14 @@ def load_config(path: str | Path, overrides: Mapping[str, Any] | None = None) ->
     return config_from_dict(data)
 
 
-def _yaml_problem(exc: yaml.YAMLError) -> str:
-    """One line: what is wrong and where (line, column)."""
-    mark = getattr(exc, "problem_mark", None)
-    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-    return f"{problem}{where}"
-
-
 def read_config_mapping(path: str | Path) -> dict:
     """The YAML mapping of a configuration file, or a one-line ConfigError.
 
-    Refuses (naming the file) a missing path, a directory, a binary or non-UTF-8
-    file, invalid YAML, and YAML whose top level is not a mapping of sections.
+    Refuses (naming the file) a missing path, a directory, a file over
+    :data:`~soapy_pwfs.config.strict_yaml.MAX_TEXT_BYTES`, a binary or non-UTF-8 file,
+    invalid YAML, a key or section given twice, aliases that expand beyond bounds
+    (:mod:`soapy_pwfs.config.strict_yaml`), and YAML whose top level is not a mapping
+    of sections.
     """
     path = Path(path)
     if not path.exists():
@@ -301,6 +356,14 @@ def read_config_mapping(path: str | Path) -> dict:
     if path.is_dir():
         raise ConfigError("", f"configuration file {path} is a directory, not a YAML file")
     try:
+        size = path.stat().st_size
+        if size > MAX_TEXT_BYTES:  # refused before a byte is read or parsed
+            raise ConfigError(
+                "",
+                f"{path} is {size / 2**20:.1f} MiB; a configuration is at most "
+                f"{MAX_TEXT_BYTES / 2**20:.0f} MiB (shipped ones are a few kB): is this the "
+                "right file?",
+            )
         raw = path.read_bytes()
     except OSError as exc:
         raise ConfigError("", f"cannot read {path}: {exc.strerror or exc}") from None
@@ -312,10 +375,7 @@ def read_config_mapping(path: str | Path) -> dict:
         raise ConfigError(
             "", f"{path} is not UTF-8 text (byte {exc.start}); save it as UTF-8"
         ) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError("", f"{path} is not valid YAML: {_yaml_problem(exc)}") from None
+    data = load_text(text, str(path))
     if data is None:
         return {}
     if not isinstance(data, Mapping):
@@ -359,14 +419,6 @@ def config_to_dict(config: Any) -> Any:
     if isinstance(config, tuple):
         return [config_to_dict(v) for v in config]
     return config
-
-
-def _field_default(f: dataclasses.Field) -> Any:
-    if f.default is not dataclasses.MISSING:
-        return f.default
-    if f.default_factory is not dataclasses.MISSING:
-        return f.default_factory()
-    return dataclasses.MISSING
 
 
 def fingerprint_dict(config: Any) -> Any:

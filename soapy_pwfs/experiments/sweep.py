@@ -43,6 +43,7 @@ from soapy_pwfs.cache import (
 )
 from soapy_pwfs.config.loader import (
     apply_override,
+    coerce_integer,
     config_from_dict,
     config_to_dict,
     fingerprint_dict,
@@ -609,11 +610,9 @@ def _seed_list(base: Mapping[str, Any], seeds: int | Sequence[int]) -> list[int]
     if isinstance(seeds, int):
         if isinstance(seeds, bool) or seeds < 1:
             raise ConfigError("--seeds", f"must be >= 1 atmospheres (got {seeds})")
-        try:
-            base_seed = int(base.get("seed", 1))
-        except (TypeError, ValueError):
-            config_from_dict(base)  # names the bad 'seed'
-            raise
+        base_seed = coerce_integer("seed", base.get("seed", 1))
+        if base_seed < 0:
+            config_from_dict(base)  # names the bad 'seed' with the schema's bound
         return list(range(base_seed, base_seed + seeds))
     seed_list = [int(s) for s in seeds]
     if not seed_list:

@@ -28,6 +28,7 @@ import io
 import json
 import logging
 import os
+import re
 import shutil
 import tempfile
 import threading
@@ -37,15 +38,21 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+from numpy.lib import format as npy_format
 
 __all__ = [
     "DiskCache",
+    "LockHeldError",
     "WisdomFile",
     "array_checksum",
     "atomic_write_bytes",
     "atomic_write_text",
     "atomic_writer",
+    "cache_entries",
+    "clear_cache",
+    "current_umask",
     "default_cache_dir",
+    "exclusive_lock",
     "hash_inputs",
     "probe_writable",
     "publish_folder",
@@ -66,6 +73,22 @@ def default_cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "soapy_pwfs"
 
 
+_umask_lock = threading.Lock()
+
+
+def current_umask() -> int:
+    """This process's umask (read without changing it where the system allows)."""
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        with open("/proc/self/status") as handle:  # Linux: no race with other threads
+            for line in handle:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    with _umask_lock:  # elsewhere: set and restore at once
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_writer(path: Path, mode: str = "wb", **open_kwargs: Any) -> Iterator[IO[Any]]:
     """Open a temporary file beside ``path``; rename it onto ``path`` on success.
@@ -78,6 +101,13 @@ def atomic_writer(path: Path, mode: str = "wb", **open_kwargs: Any) -> Iterator[
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=path.parent)
     tmp = Path(tmp_name)
     try:
+        try:
+            # mkstemp makes 0600; a file the package publishes honours the umask, as
+            # open() would (a group's shared results folder must be able to read it)
+            os.fchmod(fd, 0o666 & ~current_umask())
+        except BaseException:
+            os.close(fd)
+            raise
         with os.fdopen(fd, mode, **open_kwargs) as handle:
             yield handle
             handle.flush()
@@ -122,6 +152,7 @@ def staging_folder(target: Path, suffix: str = ".partial") -> Iterator[Path]:
         tempfile.mkdtemp(prefix=f".{target.name}.{os.getpid()}.", suffix=suffix, dir=target.parent)
     )
     try:
+        os.chmod(staging, 0o777 & ~current_umask())  # mkdtemp's 0700 -> what mkdir makes
         yield staging
     finally:
         shutil.rmtree(staging, ignore_errors=True)
@@ -146,7 +177,56 @@ def publish_folder(staging: Path, target: Path) -> None:
         os.rename(target, old)
     os.rename(staging, target)
     if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+        if old.is_symlink():  # rmtree refuses a link: it would stay, hidden, for ever
+            old.unlink()
+        else:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+class LockHeldError(RuntimeError):
+    """Another process holds the lock; ``owner`` is what it wrote (``pid N on HOST``)."""
+
+    def __init__(self, path: Path, owner: str) -> None:
+        super().__init__(f"{path} is locked by {owner}")
+        self.path = path
+        self.owner = owner
+
+
+@contextlib.contextmanager
+def exclusive_lock(path: Path) -> Iterator[None]:
+    """Hold the lock file ``path`` (``flock``) for the block, or raise :class:`LockHeldError`.
+
+    The kernel drops the lock when its process dies, even by SIGKILL, so no lock ever
+    goes stale; the file holds the owner's pid and host for the refusal message, and
+    is removed when the block ends.
+    """
+    import fcntl
+    import socket
+
+    path = Path(path)
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            owner = os.pread(fd, 200, 0).decode("utf-8", "replace").strip()
+            os.close(fd)
+            raise LockHeldError(path, owner or "a process that is starting") from None
+        try:  # the previous owner may have removed the file between our open and flock
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"pid {os.getpid()} on {socket.gethostname()}".encode())
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(path)
+        os.close(fd)
 
 
 def _pid_alive(pid: int) -> bool:
@@ -191,6 +271,85 @@ def remove_stale_temporaries(folder: Path, min_age_s: float = 60.0) -> int:
     return removed
 
 
+#: Names of the files a cache folder holds: checked entries (``<kind>_<key>.npz``),
+#: FFTW wisdom, and the temporaries of writes in progress or killed.
+_ENTRY_NAME = re.compile(r"[a-z][a-z0-9_]*_[0-9a-f]{16}\.npz")
+_WISDOM_NAME = re.compile(r"fftw_wisdom_[a-z0-9_]+\.bin")
+_TEMPORARY_NAME = re.compile(
+    r"\.(?:[a-z][a-z0-9_]*_[0-9a-f]{16}\.npz|fftw_wisdom_[a-z0-9_]+\.bin)\..+\.tmp"
+)
+
+
+def _is_entry_file(path: Path) -> bool:
+    """A checked entry by its name *and* its record: an NPZ holding ``__meta__``."""
+    import zipfile
+
+    if not _ENTRY_NAME.fullmatch(path.name):
+        return False
+    try:
+        with zipfile.ZipFile(path) as archive:
+            with archive.open("__meta__.npy") as member:
+                meta = json.loads(str(npy_format.read_array(member, allow_pickle=False)))
+    except Exception:  # not a zip, no record, a torn file: not recognisably ours
+        return False
+    return isinstance(meta, dict) and path.name == f"{meta.get('kind')}_{meta.get('key')}.npz"
+
+
+def cache_entries(root: Path) -> tuple[list[Path], list[Path]]:
+    """The files of ``root`` that this package wrote, and every other entry of it.
+
+    Ours: checked entries (name and integrity record, see :class:`DiskCache`), FFTW
+    wisdom files and the package's temporary files. Sub-folders are never ours.
+    """
+    ours: list[Path] = []
+    foreign: list[Path] = []
+    if not Path(root).is_dir():
+        return ours, foreign
+    for path in sorted(Path(root).iterdir()):
+        plain = path.is_file() and not path.is_symlink()
+        if plain and (
+            _WISDOM_NAME.fullmatch(path.name)
+            or _TEMPORARY_NAME.fullmatch(path.name)
+            or _is_entry_file(path)
+        ):
+            ours.append(path)
+        else:
+            foreign.append(path)
+    return ours, foreign
+
+
+def clear_cache(root: Path) -> tuple[int, int, list[Path]]:
+    """Delete the files this package wrote in the cache folder ``root``, and only those.
+
+    Returns ``(files removed, bytes freed, entries kept)``: whatever the package did not
+    write (recognised by name and record, :func:`cache_entries`) stays, sub-folders
+    included.
+
+    Raises
+    ------
+    ValueError
+        When ``root`` holds entries but none written by this package: it is not a
+        soapy_pwfs cache (``$SOAPY_PWFS_CACHE`` pointing at a home or data folder),
+        and nothing is removed.
+    """
+    ours, foreign = cache_entries(root)
+    if foreign and not ours:
+        example = ", ".join(p.name for p in foreign[:3])
+        raise ValueError(
+            f"{root} does not look like a soapy_pwfs cache: none of its {len(foreign)} "
+            f"entries ({example}{', ...' if len(foreign) > 3 else ''}) was written by "
+            "soapy_pwfs; nothing was removed: check SOAPY_PWFS_CACHE"
+        )
+    removed = freed = 0
+    for path in ours:
+        with contextlib.suppress(OSError):
+            size = path.stat().st_size
+            path.unlink()
+            removed += 1
+            freed += size
+    return removed, freed, foreign
+
+
 def hash_inputs(payload: Any) -> str:
     """Short stable hash of a JSON-able payload (16 hex digits)."""
     text = json.dumps(payload, sort_keys=True, default=str)
@@ -221,6 +380,9 @@ class DiskCache:
     def __init__(self, root: Path | None, enabled: bool = True) -> None:
         self.root = Path(root) if root is not None else default_cache_dir()
         self.enabled = enabled
+        if enabled and self.root.is_dir():
+            # temporaries of writers killed mid-write (an entry is megabytes)
+            remove_stale_temporaries(self.root)
 
     def path(self, kind: str, key: str) -> Path:
         """File that holds ``kind`` for ``key``."""

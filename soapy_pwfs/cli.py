@@ -228,13 +228,24 @@ def _fmt(value, spec: str) -> str:
 def cmd_run(args) -> int:
     """Build, run and write a run folder."""
     from soapy_pwfs.info import derived_quantities
-    from soapy_pwfs.loop import Simulation
-    from soapy_pwfs.outputs import check_run_folder, run_folder_bytes, write_run
+    from soapy_pwfs.outputs import check_run_folder, run_folder_bytes, run_folder_lock
 
     config = _load(args)
     derived = derived_quantities(config)
     out = Path(args.out) if args.out else Path("runs") / f"{config.name}_seed{config.seed}"
-    check_run_folder(out, run_folder_bytes(config, derived))  # before anything is computed
+    # every output path before anything is computed: the run folder (room included)
+    # and the files the configuration names
+    check_run_folder(out, run_folder_bytes(config, derived))
+    preflight.check_config_outputs(config)
+    with run_folder_lock(out):  # a second run to the same --out is refused, naming us
+        return _run_and_write(args, config, derived, out)
+
+
+def _run_and_write(args, config, derived: dict, out: Path) -> int:
+    """The body of ``run`` once its outputs are checked and locked."""
+    from soapy_pwfs.loop import Simulation
+    from soapy_pwfs.outputs import write_run
+
     _say(f"soapy_pwfs run: {args.config} -> {out}", file=sys.stderr)
     t0 = time.perf_counter()
     sim = Simulation(config, progress=Progress("calibration (modes)"))
@@ -345,6 +356,7 @@ def cmd_sweep(args) -> int:
         progress=lambda line: _say(line, file=sys.stderr),
         overrides=_parse_overrides(args.set),
         store=args.store,
+        max_points=args.max_points,
     )
     if not args.no_figures:
         from soapy_pwfs.analysis.sweep_figures import plot_sweep
@@ -401,10 +413,10 @@ def cmd_gains(args) -> int:
     """Optical gains of KL modes from a run folder."""
     from soapy_pwfs.analysis.optical_gains import run_optical_gains
 
-    run = preflight.check_run_dir(args.run, need_modes=True)
     bad = [m for m in args.modes if m < 0]
     if bad:
         raise ConfigError("--modes", f"mode indices must be >= 0 (got {bad})")
+    run = preflight.check_run_dir(args.run, need_modes=True)  # modal arrays checked too
     try:
         paths = run_optical_gains(run, tuple(args.modes))
     except (ValueError, KeyError) as exc:
@@ -429,22 +441,25 @@ def cmd_plot(args) -> int:
 
 
 def cmd_cache(args) -> int:
-    """Show or clear the set-up cache."""
-    import shutil
-
-    from soapy_pwfs.cache import default_cache_dir
+    """Show or clear the set-up cache (only the files soapy_pwfs wrote are touched)."""
+    from soapy_pwfs.cache import cache_entries, clear_cache, default_cache_dir
 
     root = default_cache_dir()
     if root.exists() and not root.is_dir():
         raise ConfigError(
             "SOAPY_PWFS_CACHE", f"{root} is a file, not a folder; point it at a folder"
         )
-    files = sorted(root.glob("*")) if root.exists() else []
-    size = sum(f.stat().st_size for f in files if f.is_file())
-    _say(f"cache: {root} ({len(files)} files, {size / 2**20:.1f} MiB)")
+    ours, foreign = cache_entries(root)
+    size = sum(f.stat().st_size for f in ours)
+    other = f"; {len(foreign)} other entries, not soapy_pwfs's" if foreign else ""
+    _say(f"cache: {root} ({len(ours)} files, {size / 2**20:.1f} MiB{other})")
     if args.clear and root.exists():
-        shutil.rmtree(root)
-        _say("cleared")
+        try:
+            removed, freed, kept = clear_cache(root)
+        except ValueError as exc:
+            raise ConfigError("SOAPY_PWFS_CACHE", str(exc)) from None
+        kept_text = f"; kept {len(kept)} entries soapy_pwfs did not write" if kept else ""
+        _say(f"cleared: removed {removed} files ({freed / 2**20:.1f} MiB){kept_text}")
     return 0
 
 
@@ -594,6 +609,12 @@ def _add_sweep_command(sub, common: argparse.ArgumentParser) -> None:
         "control.band=0' (repeat for several)",
     )
     p.add_argument("--seeds", type=int, default=4, help="atmospheres per grid point")
+    p.add_argument(
+        "--max-points",
+        type=int,
+        default=100_000,
+        help="refuse a grid of more points than this (default 100000)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the sweep figure")
     p.add_argument("--frames", type=int, help="frames per run")
     p.add_argument("--out", required=True, help="sweep folder (resumed if it exists)")

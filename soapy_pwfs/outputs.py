@@ -10,10 +10,12 @@ folder (or nothing) under the target name, never a mix of old and new files.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import platform
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +29,9 @@ from soapy_pwfs._version import __version__
 from soapy_pwfs.analysis.og_estimator import plot_estimated_gains
 from soapy_pwfs.build import Components
 from soapy_pwfs.cache import (
+    LockHeldError,
     atomic_write_text,
+    exclusive_lock,
     probe_writable,
     publish_folder,
     remove_dead_staging,
@@ -64,19 +68,31 @@ def run_folder_bytes(config: SimulationConfig, derived: dict | None = None) -> i
     return 4 * (frames * (4 + n_modes * modal_arrays) + images) + RUN_FOLDER_FIXED_BYTES
 
 
+def _through_link(out: Path) -> Path:
+    """``out``, or the folder it links to: a run is written where the link points."""
+    if not out.is_symlink():
+        return out
+    try:
+        return out.resolve(strict=False)
+    except (OSError, RuntimeError) as exc:  # a loop of links
+        raise ConfigError("--out", f"{out} is a link that cannot be followed ({exc})") from None
+
+
 def check_run_folder(out: Path, needed_bytes: int = 0) -> Path:
     """Check that ``out`` can become a run folder, before anything is computed.
 
     Creates missing parent folders and proves the parent writable; with
     ``needed_bytes`` (see :func:`run_folder_bytes`), also that its disk has room, so
-    that a long run is not lost to a full disk at its end.
+    that a long run is not lost to a full disk at its end. A symbolic link is followed:
+    the returned path, where the run is written, is the folder it points to (so the
+    link keeps pointing at the new run and no renamed link is left behind).
 
     Raises
     ------
     ConfigError
         Naming ``--out`` and what to do.
     """
-    out = Path(out)
+    out = _through_link(Path(out))
     if out.exists() and not out.is_dir():
         raise ConfigError("--out", f"{out} is an existing file, not a folder; choose another path")
     if out.is_dir() and any(out.iterdir()):
@@ -107,6 +123,31 @@ def check_run_folder(out: Path, needed_bytes: int = 0) -> Path:
         )
     remove_dead_staging(out)
     return out
+
+
+@contextlib.contextmanager
+def run_folder_lock(out: Path) -> Iterator[None]:
+    """Be the only writer of run folder ``out`` for the block (before set-up to publish).
+
+    Two runs to one ``--out`` would both compute and report "wrote", and the first
+    would silently vanish under the second; the second is refused at once instead.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``--out`` and the pid of the process writing it.
+    """
+    out = _through_link(Path(out))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with exclusive_lock(out.parent / f".{out.name}.lock"):
+            yield
+    except LockHeldError as exc:
+        raise ConfigError(
+            "--out",
+            f"{out} is being written by another soapy_pwfs run ({exc.owner}): wait for it "
+            "to finish or choose another --out",
+        ) from None
 
 
 def _json_safe(value: Any) -> Any:

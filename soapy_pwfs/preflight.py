@@ -16,6 +16,7 @@ import numpy as np
 
 from soapy_pwfs.cache import probe_writable
 from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.config.strict_yaml import short_repr
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.families import detector_member
 
@@ -128,8 +129,29 @@ def check_output_file(path: Path, option: str = "--out", suffixes=None) -> Path:
     return path
 
 
+def check_config_outputs(config: SimulationConfig) -> None:
+    """Every file a configuration itself names as an output, checked like ``--out``.
+
+    Today ``frame_builder.photon_table_path``: a folder, a path under a file or an
+    unwritable place would otherwise be found only when the table is written, after
+    the whole loop.
+
+    Raises
+    ------
+    ConfigError
+        Naming the key.
+    """
+    table = config.frame_builder.photon_table_path
+    if table is not None:
+        check_output_file(Path(table), "frame_builder.photon_table_path", suffixes=(".npz",))
+
+
 def check_run_dir(run: str, need_modes: bool = False) -> Path:
-    """A readable run folder written by ``soapy_pwfs run``."""
+    """A readable run folder written by ``soapy_pwfs run``.
+
+    With ``need_modes`` (``gains``), the modal telemetry is read and checked too: each
+    array readable, of the shape the run's summary implies, and finite.
+    """
     path = Path(run)
     if not path.is_dir():
         raise ConfigError(run, "is not a run folder (no such folder)")
@@ -141,7 +163,7 @@ def check_run_dir(run: str, need_modes: bool = False) -> Path:
         if not isinstance(summary, dict):
             raise ValueError("not a JSON object")
     except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ConfigError(run, f"summary.json is damaged ({exc})") from None
+        raise ConfigError(run, f"summary.json is damaged ({short_repr(str(exc))})") from None
     try:
         with np.load(path / "telemetry.npz", allow_pickle=False) as data:
             files = set(data.files)
@@ -150,10 +172,68 @@ def check_run_dir(run: str, need_modes: bool = False) -> Path:
                     raise ValueError(f"no '{name}' array")
                 data[name]
     except Exception as exc:
-        raise ConfigError(run, f"telemetry.npz is damaged ({type(exc).__name__}: {exc})") from None
-    if need_modes and "true_modes_nm" not in files:
+        raise ConfigError(
+            run, f"telemetry.npz is damaged ({type(exc).__name__}: {short_repr(str(exc))})"
+        ) from None
+    if need_modes:
+        if "true_modes_nm" not in files:
+            raise ConfigError(
+                run,
+                "has no modal telemetry: rerun with --set output.save_modal_telemetry=true",
+            )
+        _check_modal_telemetry(path, summary, run)
+    return path
+
+
+#: Modal arrays of a run folder and their dimensions (frames, [bands,] modes).
+_MODAL_ARRAYS = {"true_modes_nm": 2, "measured_modes_nm": 2, "band_measured_modes_nm": 3}
+
+
+def _check_modal_telemetry(path: Path, summary: dict, run: str) -> None:
+    """The modal arrays ``gains`` reads: readable, consistent shapes, finite."""
+    burn = summary.get("burn_in_frames")
+    waves = summary.get("wavelengths_nm")
+    if isinstance(burn, bool) or not isinstance(burn, int) or burn < 0:
+        raise ConfigError(run, "summary.json is damaged (no valid burn_in_frames)")
+    shapes: dict[str, tuple[int, ...]] = {}
+    with np.load(path / "telemetry.npz", allow_pickle=False) as data:
+        for name, ndim in _MODAL_ARRAYS.items():
+            if name not in data.files:
+                continue
+            try:
+                array = data[name]
+            except Exception as exc:  # torn or bit-flipped member (zlib, CRC)
+                raise ConfigError(
+                    run,
+                    f"telemetry.npz: '{name}' is damaged ({type(exc).__name__}: "
+                    f"{short_repr(str(exc))}); rerun the run",
+                ) from None
+            if array.ndim != ndim or not np.issubdtype(array.dtype, np.floating):
+                raise ConfigError(
+                    run,
+                    f"telemetry.npz: '{name}' is damaged ({array.dtype} array of shape "
+                    f"{array.shape}, expected {ndim}-D floats); rerun the run",
+                )
+            if not np.all(np.isfinite(array)):
+                raise ConfigError(run, f"telemetry.npz: '{name}' holds NaN or inf; rerun the run")
+            shapes[name] = array.shape
+    true, measured = shapes["true_modes_nm"], shapes.get("measured_modes_nm")
+    if measured != true:
         raise ConfigError(
             run,
-            "has no modal telemetry: rerun with --set output.save_modal_telemetry=true",
+            f"telemetry.npz is damaged: measured_modes_nm has shape {measured}, "
+            f"true_modes_nm {true}; rerun the run",
         )
-    return path
+    if true[0] <= burn:
+        raise ConfigError(
+            run, f"has {true[0]} frames of modal telemetry, none after burn-in ({burn} frames)"
+        )
+    bands = shapes.get("band_measured_modes_nm")
+    if bands is not None and (
+        (bands[0], bands[2]) != true or not isinstance(waves, list) or len(waves) != bands[1]
+    ):
+        raise ConfigError(
+            run,
+            f"telemetry.npz is damaged: band_measured_modes_nm has shape {bands} for "
+            f"{true[0]} frames, {true[1]} modes and wavelengths {short_repr(waves)}",
+        )

@@ -132,11 +132,12 @@ def test_a_point_from_an_older_version_is_recomputed(tmp_path):
     run_sweep(cfg, {}, seeds=1, out_dir=out)
     (path,) = (out / "points").glob("*.json")
     row = json.loads(path.read_text())
-    del row["fingerprint"]
+    del row["fingerprint"], row["integrity"]  # an older version wrote neither
     path.write_text(json.dumps(row))
     lines: list[str] = []
     run_sweep(cfg, {}, seeds=1, out_dir=out, progress=lines.append)
-    assert "no fingerprint" in lines[1]
+    assert "no integrity record" in lines[0]  # flagged, readable
+    assert "no fingerprint" in lines[2]
 
 
 def test_an_interrupted_point_is_never_recorded(tmp_path, monkeypatch, capsys):

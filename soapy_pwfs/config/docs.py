@@ -38,6 +38,8 @@ def _bounds(meta: typing.Mapping) -> str:
             parts.append(f"{word} {meta[key]}")
     if "choices" in meta:
         parts.append(" / ".join(meta["choices"]))
+    if meta.get("filename"):
+        parts.append("a file name: no `/`, `\\`, `..` or leading `.`")
     if "registry" in meta:
         # only the package's own members: a plug-in registered in this process is not
         # part of the reference

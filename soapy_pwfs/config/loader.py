@@ -112,6 +112,31 @@ def _infinity_allowed(f: dataclasses.Field) -> bool:
     return any(isinstance(v, float) and math.isinf(v) for v in values)
 
 
+#: Longest ``name`` (characters): room for ``_seedN`` and the staging suffixes.
+MAX_NAME_CHARS = 200
+
+
+def file_name_problem(name: str) -> str | None:
+    """Why ``name`` cannot be one file-name component under an output folder, or None.
+
+    Refused: empty, path separators, ``..`` (a way out of ``runs/``), a leading ``.``
+    (hidden, and the package's staging names start so), control characters.
+    """
+    if not name:
+        return "must not be empty"
+    if "/" in name or "\\" in name:
+        return "must not contain a path separator"
+    if ".." in name:
+        return "must not contain '..'"
+    if name.startswith("."):
+        return "must not start with '.'"
+    if any(ord(c) < 32 or ord(c) == 127 for c in name):
+        return "must not contain control characters"
+    if len(name) > MAX_NAME_CHARS:
+        return f"must be at most {MAX_NAME_CHARS} characters"
+    return None
+
+
 def _check_bounds(key: str, value: Any, meta: Mapping[str, Any]) -> None:
     unit = f" {meta['unit']}" if meta.get("unit") else ""
     if "choices" in meta and value not in meta["choices"]:
@@ -122,6 +147,14 @@ def _check_bounds(key: str, value: Any, meta: Mapping[str, Any]) -> None:
         )
     if "registry" in meta:
         REGISTRIES[meta["registry"]].get(value, key)
+    if meta.get("filename") and isinstance(value, str):
+        problem = file_name_problem(value)
+        if problem:
+            raise ConfigError(
+                key,
+                f"{problem} (got {short_repr(value)}): it names a folder under runs/; use "
+                "letters, digits, '-', '_' and '.'",
+            )
     if isinstance(value, float) and math.isnan(value):
         raise ConfigError(key, "must be a number (got NaN)")
     for op, test, word in (

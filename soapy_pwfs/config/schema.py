@@ -485,7 +485,9 @@ class DispersionConfig:
 class SimulationConfig:
     """A whole simulation."""
 
-    name: str = spec("run", "Label used in output folder names.")
+    name: str = spec(
+        "run", "Label used in output folder names (runs/NAME_seedSEED).", filename=True
+    )
     seed: int = spec(1, "Seed of every random draw (atmosphere, photon noise).", "", ge=0)
     telescope: TelescopeConfig = section(TelescopeConfig, "Telescope aperture.")
     atmosphere: AtmosphereConfig = section(AtmosphereConfig, "Turbulence.")

@@ -37,8 +37,13 @@ import yaml
 
 from soapy_pwfs.analysis.figures import magnitude_flux_figure
 from soapy_pwfs.analysis.optical_gains import optical_gains, sensitivity_gains
-from soapy_pwfs.cache import atomic_writer
-from soapy_pwfs.config.loader import apply_override, config_from_dict
+from soapy_pwfs.cache import atomic_write_text, atomic_writer
+from soapy_pwfs.config.loader import (
+    apply_override,
+    config_from_dict,
+    file_name_problem,
+    read_config_mapping,
+)
 from soapy_pwfs.control.integrator import Integrator
 from soapy_pwfs.control.reconstructor import svd_control_matrix
 from soapy_pwfs.errors import ConfigError
@@ -119,7 +124,7 @@ def load_paper_figure(
     path = Path(path)
     if not path.exists():
         raise ConfigError("", f"paper definition {path} does not exist")
-    spec = yaml.safe_load(path.read_text()) or {}
+    spec = read_config_mapping(path)  # strict: a key given twice is refused, naming it
     kind = spec.get("kind")
     if kind not in KINDS:
         raise _err(path, "kind", f"must be one of {list(KINDS)} (got {kind!r})")
@@ -159,9 +164,13 @@ def load_paper_figure(
     frames = prof.get("frames")
     if overrides and "loop.frames" in overrides:  # the caller's frames win over the profile's
         frames = int(overrides["loop.frames"])
+    name = str(spec.get("name", path.stem))
+    problem = file_name_problem(name)
+    if problem:  # it names the folder runs/paper/NAME
+        raise _err(path, "name", f"{problem} (got {name!r})")
     return PaperFigure(
         path=path,
-        name=str(spec.get("name", path.stem)),
+        name=name,
         kind=kind,
         title=str(spec.get("title", path.stem)),
         config_path=config_path,
@@ -179,7 +188,7 @@ def load_paper_figure(
 
 
 def _base_dict(fig: PaperFigure) -> dict:
-    data = yaml.safe_load(fig.config_path.read_text()) or {}
+    data = read_config_mapping(fig.config_path)
     for key, value in fig.overrides.items():
         apply_override(data, key, value)
     return data
@@ -309,12 +318,20 @@ def paper_sweep_points(fig: PaperFigure) -> dict[str, tuple[str, Any]]:
     return out
 
 
-def finished_rows(fig: PaperFigure, sweep_dir: Path, store: Path | None) -> list[dict]:
-    """The finished runs of a sweep figure, from its folder or else the shared store."""
+def finished_rows(
+    fig: PaperFigure, sweep_dir: Path, store: Path | None, report: Report | None = None
+) -> list[dict]:
+    """The finished runs of a sweep figure, from its folder or else the shared store.
+
+    A damaged point or stored run is reported through ``report`` (by name, one line)
+    and left out of the table, never tabulated silently.
+    """
+    report = report or (lambda line: None)
     base = _base_dict(fig)
     points = expand_grid({}, sweep_variants(fig), _seed_list(base, fig.seeds))
-    here = _finished(sweep_dir)
-    shared = _store_rows(store, lambda line: None) if store is not None else {}
+    here = _finished(sweep_dir, report)
+    fate = "not tabulated: run the figure without --tables-only to recompute it"
+    shared = _store_rows(store, report, fate) if store is not None else {}
     rows = []
     for point in points:
         fp = fingerprint(_point_config(base, point, fig.frames))
@@ -338,7 +355,7 @@ def _run_sweep(
 
     if tables_only:
         # What the finished points of a running or interrupted sweep say so far.
-        rows = finished_rows(fig, out / "sweep", store)
+        rows = finished_rows(fig, out / "sweep", store, report)
         if not rows:
             raise ConfigError(str(out), "no finished point yet: run the figure first")
         report(f"{len(rows)} finished runs of {len(sweep_variants(fig)) * fig.seeds}")
@@ -347,7 +364,7 @@ def _run_sweep(
         _plot_sweep(fig, table, out / "figure.png", profile)
         return [out / "table.csv", out / "figure.png"]
     base = out / "base.yaml"
-    base.write_text(yaml.safe_dump(_base_dict(fig), sort_keys=False))
+    atomic_write_text(base, yaml.safe_dump(_base_dict(fig), sort_keys=False))
     rows = run_sweep(
         base,
         {},
@@ -588,11 +605,19 @@ def run_paper_figure(
     report = progress or (lambda line: None)
     root = Path(out) if out is not None else Path("runs") / "paper" / fig.name
     folder = root / profile
+    if folder.is_dir() and any(folder.iterdir()) and not (folder / "definition.json").exists():
+        raise ConfigError(
+            "--out",
+            f"{folder} is a non-empty folder that is not a paper figure's (no "
+            "definition.json): its table.csv and figure.png would be replaced; choose "
+            "another --out",
+        )
     folder.mkdir(parents=True, exist_ok=True)
     # Validate now: a sweep validates its points, the others their one configuration.
     if fig.kind != "sweep":
         _config_for(fig)
-    (folder / "definition.json").write_text(
+    atomic_write_text(
+        folder / "definition.json",
         json.dumps(
             {
                 "definition": str(fig.path),
@@ -605,7 +630,7 @@ def run_paper_figure(
             },
             indent=1,
             default=str,
-        )
+        ),
     )
     if fig.kind == "sweep":
         shared = Path(store) if store is not None else root.parent / "store"

@@ -36,8 +36,10 @@ import yaml
 
 from soapy_pwfs._version import __version__
 from soapy_pwfs.cache import (
+    LockHeldError,
     atomic_write_text,
     atomic_writer,
+    exclusive_lock,
     hash_inputs,
     remove_stale_temporaries,
 )
@@ -49,10 +51,26 @@ from soapy_pwfs.config.loader import (
     fingerprint_dict,
     read_config_mapping,
 )
+from soapy_pwfs.config.strict_yaml import short_repr
 from soapy_pwfs.errors import ConfigError
+from soapy_pwfs.experiments.records import (
+    RECORD_KEY,
+    UNSEALED,
+    UNSEALED_SOURCE_KEY,
+    row_problem,
+    seal_folder,
+    write_row,
+)
 from soapy_pwfs.experiments.store_claims import CLAIMS_FOLDER, process_alive, release, try_claim
+from soapy_pwfs.experiments.sweep_grid import (
+    MAX_POINTS,
+    REPORT_POINTS,
+    check_grid,
+    check_seed_list,
+    override_mismatch,
+)
 from soapy_pwfs.loop import Simulation
-from soapy_pwfs.preflight import check_output_dir, check_resources
+from soapy_pwfs.preflight import check_config_outputs, check_output_dir, check_resources
 
 Report = Callable[[str], None]
 
@@ -85,7 +103,16 @@ RESULT_KEYS = frozenset(
     }
 )
 #: Row keys kept out of results.csv (nested values).
-NESTED_KEYS = frozenset({"overrides", "photons_per_frame", "config", "long_exposure_strehl_halves"})
+NESTED_KEYS = frozenset(
+    {
+        "overrides",
+        "photons_per_frame",
+        "config",
+        "long_exposure_strehl_halves",
+        RECORD_KEY,
+        UNSEALED_SOURCE_KEY,
+    }
+)
 
 _POINT_FILE = re.compile(r"[0-9a-f]{12}\.json")
 
@@ -257,7 +284,7 @@ class HalfExposures:
 def _write_point(out_dir: Path, row: dict) -> None:
     path = out_dir / "points" / f"{row['point_id']}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, json.dumps(row, indent=1, default=str))
+    write_row(path, row)  # with its integrity record
 
 
 def _write_tables(out_dir: Path, rows: list[dict]) -> None:
@@ -305,12 +332,18 @@ def _write_tables(out_dir: Path, rows: list[dict]) -> None:
 
 
 def _finished(out_dir: Path, report: Report | None = None) -> dict[str, dict]:
-    """Stored points by id; stray or damaged files are reported and ignored."""
+    """Stored points by id; stray or damaged files are reported and ignored.
+
+    A point whose integrity record does not match its content is reported by name and
+    left out (so it is recomputed); one without a record (an older version's) is used
+    and flagged (:data:`~soapy_pwfs.experiments.records.UNSEALED_SOURCE_KEY`).
+    """
     report = report or (lambda line: None)
     done = {}
     folder = out_dir / "points"
     if not folder.is_dir():
         return done
+    unsealed = 0
     for path in sorted(folder.iterdir()):
         if path.name.startswith("."):
             continue
@@ -322,10 +355,54 @@ def _finished(out_dir: Path, report: Report | None = None) -> dict[str, dict]:
             if not isinstance(row, dict) or row.get("point_id") != path.stem:
                 raise ValueError("not a point of this sweep")
         except (OSError, UnicodeDecodeError, ValueError) as exc:
-            report(f"sweep: warning: recomputing {path.name}: unreadable point file ({exc})")
+            why = short_repr(str(exc))
+            report(f"sweep: warning: recomputing {path.name}: unreadable point file ({why})")
+            continue
+        problem = row_problem(row)
+        if problem == UNSEALED:
+            unsealed += 1
+            row[UNSEALED_SOURCE_KEY] = UNSEALED
+        elif problem is not None:
+            report(f"sweep: warning: recomputing {path.name}: {problem}")
             continue
         done[row["point_id"]] = row
+    if unsealed:
+        report(_unsealed_note(unsealed, "point file(s)", folder))
     return done
+
+
+def _unsealed_note(n: int, what: str, folder: Path) -> str:
+    return (
+        f"sweep: note: {n} {what} in {folder} have no integrity record (written before "
+        "records existed): used as they are; python benchmarks/seal_result_records.py "
+        f"{folder} adds them"
+    )
+
+
+#: How long a sweep waits for a Dask scheduler address to answer (s).
+DASK_CONNECT_TIMEOUT_S = 5.0
+
+
+def _check_reachable(address: str, timeout_s: float = DASK_CONNECT_TIMEOUT_S) -> None:
+    """A ``tcp://``/``tls://`` Dask address must accept a connection, before any point."""
+    import socket
+
+    protocol, _, rest = address.partition("://")
+    if protocol not in ("tcp", "tls"):
+        return  # other transports (ucx, inproc, ws) are left to Dask
+    host, colon, port = rest.rstrip("/").rpartition(":")
+    if not colon or not port.isdigit() or not host:
+        raise ConfigError("--scheduler", f"{address!r}: a Dask address looks like tcp://host:8786")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except (OSError, OverflowError, ValueError) as exc:
+        why = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        raise ConfigError(
+            "--scheduler",
+            f"cannot reach the Dask scheduler at {address} ({why}): start it "
+            "('dask scheduler' on that host) or check the address",
+        ) from None
 
 
 def _check_scheduler(scheduler: str) -> None:
@@ -345,6 +422,8 @@ def _check_scheduler(scheduler: str) -> None:
             f"{scheduler!r} needs dask[distributed]: pip install -e '.[dask]' "
             "(or use --scheduler processes)",
         ) from None
+    if scheduler != "dask":
+        _check_reachable(scheduler)
 
 
 def _worker_init(sweep_pid: int) -> None:
@@ -394,6 +473,7 @@ def run_sweep(
     progress: Report | None = None,
     overrides: Mapping[str, Any] | None = None,
     store: str | Path | None = None,
+    max_points: int = MAX_POINTS,
 ) -> list[dict]:
     """Run (or resume) a sweep and return its result rows.
 
@@ -425,12 +505,17 @@ def run_sweep(
         sweep using the same store is taken from it instead of run again (the paper's
         figures share their single-band and scheme runs this way). Every point this
         sweep finishes is added to it.
+    max_points : int
+        Most points the grid may have (:data:`~.sweep_grid.MAX_POINTS` by default).
 
     Raises
     ------
     ConfigError
         Before any point runs: bad config, override, grid value, seeds, scheduler or
-        sweep folder.
+        sweep folder; a grid whose rows would not say what ran (``seed`` as an axis,
+        ``loop.frames`` beside ``frames``, a value twice, see
+        :mod:`~soapy_pwfs.experiments.sweep_grid`); a sweep folder another process is
+        writing.
     """
     out_dir = Path(out_dir)
     report = progress or (lambda line: None)
@@ -439,14 +524,105 @@ def run_sweep(
         apply_override(base, key, value)
     seed_list = _seed_list(base, seeds)
     _check_sweep_inputs(grid, frames, scheduler)
+    n_points = check_grid(grid, variants, frames, len(seed_list), max_points)
+    if n_points >= REPORT_POINTS:
+        report(
+            f"sweep: {n_points} points; validating each configuration before any runs "
+            "(a line per 10 %)"
+        )
     points = expand_grid(grid, variants, seed_list)
-    # Validate every point before running any: a typo must not surface after hours.
+    configs = _validated_configs(
+        base, points, frames, report if n_points >= REPORT_POINTS else None
+    )
+    _check_sweep_folder(out_dir)
+    store = check_output_dir(Path(store), "--store") if store is not None else None
+    plan = _SweepPlan(
+        config_path, dict(grid), variants, seed_list, points, configs, base, out_dir, frames
+    )
+    with _sweep_lock(out_dir):
+        return _run_checked_sweep(plan, scheduler, report, overrides, store)
+
+
+def _validated_configs(base, points, frames, report: Report | None) -> dict[str, Any]:
+    """Every point's resolved configuration, checked, before any point runs.
+
+    A typo must not surface after hours, nor a row whose labels are not what ran.
+    """
     configs = {}
-    for point in points:
+    step = max(1, len(points) // 10)
+    for i, point in enumerate(points, 1):
         configs[point.point_id] = config = _point_config(base, point, frames)
         check_resources(config)
+        check_config_outputs(config)
+        lost = override_mismatch(config_to_dict(config), point.overrides)
+        if lost is not None:
+            key, wanted, actual = lost
+            raise ConfigError(
+                key,
+                f"the sweep sets {short_repr(wanted)} but the run would use "
+                f"{short_repr(actual)} (another setting replaces it): its rows would be "
+                "labelled with a value that did not run; remove the conflict",
+            )
+        if report is not None and (i % step == 0 or i == len(points)):
+            report(f"sweep: validated {i}/{len(points)} configurations")
+    return configs
+
+
+#: The lock file a running sweep holds in its folder.
+SWEEP_LOCK = ".sweep.lock"
+#: Files that make a folder a sweep folder (which a sweep may resume and rewrite).
+SWEEP_FOLDER_MARKS = ("sweep.yaml", "points")
+
+
+def _check_sweep_folder(out_dir: Path) -> None:
+    """``--out`` must be new, empty or a sweep folder: its tables are rewritten."""
     check_output_dir(out_dir)
-    store = check_output_dir(Path(store), "--store") if store is not None else None
+    entries = [p for p in out_dir.iterdir() if p.name != SWEEP_LOCK]
+    if entries and not any((out_dir / m).exists() for m in SWEEP_FOLDER_MARKS):
+        raise ConfigError(
+            "--out",
+            f"{out_dir} is a non-empty folder that is not a sweep folder (no sweep.yaml or "
+            "points/): its results.csv, results_mean.csv and figures would be replaced; "
+            "choose a new or empty folder",
+        )
+
+
+@contextlib.contextmanager
+def _sweep_lock(out_dir: Path):
+    """One sweep at a time per folder: a second is refused, naming the first's pid."""
+    try:
+        with exclusive_lock(out_dir / SWEEP_LOCK):
+            yield
+    except LockHeldError as exc:
+        raise ConfigError(
+            "--out",
+            f"{out_dir} is being written by another sweep ({exc.owner}): wait for it, or "
+            "share runs between sweeps with their own --out and one --store",
+        ) from None
+
+
+@dataclass(frozen=True)
+class _SweepPlan:
+    """A sweep's checked inputs: its points and their resolved configurations."""
+
+    config_path: str | Path
+    grid: dict[str, Sequence[Any]]
+    variants: Mapping[str, Mapping[str, Any]] | None
+    seed_list: list[int]
+    points: list[SweepPoint]
+    configs: dict[str, Any]
+    base: dict
+    out_dir: Path
+    frames: int | None
+
+
+def _run_checked_sweep(
+    plan: _SweepPlan, scheduler: str, report: Report, overrides, store: Path | None
+) -> list[dict]:
+    """:func:`run_sweep` once its inputs are checked and its folder locked."""
+    config_path, grid, variants = plan.config_path, plan.grid, plan.variants
+    seed_list, points, configs = plan.seed_list, plan.points, plan.configs
+    base, out_dir, frames = plan.base, plan.out_dir, plan.frames
     (out_dir / "points").mkdir(exist_ok=True)
     remove_stale_temporaries(out_dir / "points")
     _write_definition(out_dir, config_path, overrides, grid, variants, seed_list, frames)
@@ -498,7 +674,7 @@ _STORE_FILE = re.compile(r"[0-9a-f]{16}\.json")
 
 def _store_point(store: Path, row: dict) -> None:
     store.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(store / f"{row['fingerprint']}.json", json.dumps(row, indent=1, default=str))
+    write_row(store / f"{row['fingerprint']}.json", row)  # with its integrity record
 
 
 #: What a stored run must hold to be tabulated.
@@ -514,7 +690,9 @@ def _stored_run(store: Path | None, fp: str) -> dict | None:
         row = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, ValueError):
         return None
-    return row if _sound(row, fp) else None
+    if not _sound(row, fp) or row_problem(row) not in (None, UNSEALED):
+        return None  # damaged: reported when the store was read, recomputed here
+    return row
 
 
 def _sound(row: Any, fp: str) -> bool:
@@ -525,11 +703,20 @@ def _sound(row: Any, fp: str) -> bool:
     )
 
 
-def _store_rows(store: Path, report: Report) -> dict[str, dict]:
-    """Runs of a shared store by fingerprint; damaged files are reported and ignored."""
+def _store_rows(
+    store: Path, report: Report, fate: str = "it is recomputed when a sweep needs it"
+) -> dict[str, dict]:
+    """Runs of a shared store by fingerprint.
+
+    A damaged file (unreadable, incomplete, or content that does not match its
+    integrity record) is reported by name, one line, with ``fate`` (what becomes of
+    it), and left out; a run without a record (written before records existed) is
+    taken and flagged.
+    """
     rows: dict[str, dict] = {}
     if not store.is_dir():
         return rows
+    unsealed = 0
     for path in sorted(store.iterdir()):
         if not _STORE_FILE.fullmatch(path.name):
             continue
@@ -539,11 +726,40 @@ def _store_rows(store: Path, report: Report) -> dict[str, dict]:
                 raise ValueError(
                     f"not a run of fingerprint {path.stem} with {', '.join(_STORED_KEYS)}"
                 )
+            problem = row_problem(row)
+            if problem not in (None, UNSEALED):
+                raise ValueError(problem)
         except (OSError, UnicodeDecodeError, ValueError) as exc:
-            report(f"sweep: warning: ignoring {path}: unreadable stored run ({exc})")
+            report(f"sweep: warning: damaged stored run {path}: {short_repr(str(exc))}; {fate}")
             continue
+        if problem == UNSEALED:
+            unsealed += 1
+            row[UNSEALED_SOURCE_KEY] = UNSEALED
         rows[path.stem] = row
+    if unsealed:
+        report(_unsealed_note(unsealed, "stored run(s)", store))
     return rows
+
+
+def seal_store(store: Path) -> tuple[int, int, list[str]]:
+    """Add integrity records to the runs of a store written before records existed.
+
+    A run is sealed only when its fingerprint is still the hash of its configuration
+    (as :func:`fingerprint` computes it today); the others are listed, untouched.
+    Returns ``(sealed, already sealed, refused)`` as
+    :func:`~soapy_pwfs.experiments.records.seal_folder`.
+    """
+
+    def check(row: dict) -> str | None:
+        if not _sound(row, str(row.get("fingerprint"))):
+            return f"not a stored run (needs {', '.join(_STORED_KEYS)})"
+        try:
+            fp = fingerprint(config_from_dict(row["config"]))
+        except (ConfigError, KeyError, TypeError) as exc:
+            return f"its configuration does not load ({short_repr(str(exc))})"
+        return None if fp == row["fingerprint"] else f"its configuration hashes to {fp}"
+
+    return seal_folder(Path(store), lambda p: bool(_STORE_FILE.fullmatch(p.name)), check)
 
 
 def _relabel(row: Mapping[str, Any], point: SweepPoint) -> dict:
@@ -551,8 +767,10 @@ def _relabel(row: Mapping[str, Any], point: SweepPoint) -> dict:
     results = {
         k: v
         for k, v in row.items()
-        if (k in RESULT_KEYS or k in NESTED_KEYS) and k not in ("point_id", "overrides")
+        if (k in RESULT_KEYS or k in NESTED_KEYS) and k not in ("point_id", "overrides", RECORD_KEY)
     }
+    if row_problem(row) == UNSEALED:  # the flag follows the numbers wherever they go
+        results[UNSEALED_SOURCE_KEY] = UNSEALED
     return {
         "point_id": point.point_id,
         **dict(point.labels),
@@ -614,10 +832,7 @@ def _seed_list(base: Mapping[str, Any], seeds: int | Sequence[int]) -> list[int]
         if base_seed < 0:
             config_from_dict(base)  # names the bad 'seed' with the schema's bound
         return list(range(base_seed, base_seed + seeds))
-    seed_list = [int(s) for s in seeds]
-    if not seed_list:
-        raise ConfigError("--seeds", "needs at least one seed")
-    return seed_list
+    return check_seed_list(seeds)
 
 
 def _check_sweep_inputs(

@@ -20,6 +20,7 @@ plans, matplotlib, dask, Soapy).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -258,13 +259,14 @@ def _run_and_write(args, config, derived: dict, out: Path) -> int:
     result = sim.run(on_frame=lambda k, n, s: bar(k + 1, n, f"Strehl {s:.3f}"))
     summary = result.summary(config.loop.burn_in_frames)
     try:
-        write_run(
-            out,
-            sim.components,
-            result,
-            derived,
-            figures=config.output.figures and not args.no_figures,
-        )
+        with _signals_deferred() as stops:  # a second Ctrl-C must not drop the frames
+            write_run(
+                out,
+                sim.components,
+                result,
+                derived,
+                figures=config.output.figures and not args.no_figures,
+            )
     except OutputError:
         # The disk filled up (or the folder went) while the run was being written:
         # the numbers of the finished run still reach the user.
@@ -292,7 +294,38 @@ def _run_and_write(args, config, derived: dict, out: Path) -> int:
         f"{_fmt(summary['residual_rms_nm_mean'], '.1f')} nm RMS, "
         f"{summary['seconds_per_frame'] * 1e3:.1f} ms/frame; wrote {out}"
     )
-    return _interrupted_status() if result.interrupted else EXIT_OK
+    return _interrupted_status() if result.interrupted or stops else EXIT_OK
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold SIGINT/SIGTERM off while a finished run is written; yields the signals caught.
+
+    The first Ctrl-C ends the loop and the frames are written; a second one (or a
+    batch system's SIGTERM) during the write would remove the staging folder and lose
+    them. It is noted instead (one line), and the command exits 130/143 once the run
+    folder is complete.
+    """
+    import signal
+    import threading
+
+    caught: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield caught
+        return
+
+    def defer(signum, frame):
+        if not caught:
+            _write(sys.stderr, "soapy_pwfs: writing the run folder; stopping once it is written\n")
+        caught.append(signum)
+        _stop_signal.append(signum)
+
+    previous = {sig: signal.signal(sig, defer) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield caught
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 DEFAULT_BENCH_OUT = "benchmarks/results/bench.json"

@@ -686,8 +686,17 @@ def load_sim(
         Soapy YAML (or Python) configuration.
     overrides : mapping, optional
         Dotted keys to change before Soapy parses the file (see :func:`apply_overrides`).
+        The changed YAML lives in a temporary folder for as long as the returned
+        simulation does: Soapy copies its configuration file into ``simName/<time>/``
+        during ``aoinit``, long after it has read it.
     verbosity : int, optional
         Soapy's logging level (0 silent).
+
+    Notes
+    -----
+    With ``simName`` set, Soapy's ``makeIMat()`` (no ``forceNew=True``) loads
+    ``simName/iMat.fits`` whenever its size matches, even if it was made for another
+    sensor; the returned simulation warns (``logging``) when that is about to happen.
     """
     import os
     import tempfile
@@ -696,24 +705,77 @@ def load_sim(
 
     register()
     path = str(config_file)
-    if overrides:
-        if not path.endswith((".yaml", ".yml")):
-            raise SoapyPluginError(path, "overrides need a YAML Soapy config")
+    kept = None
+    is_yaml = path.endswith((".yaml", ".yml"))
+    if overrides and not is_yaml:
+        raise SoapyPluginError(path, "overrides need a YAML Soapy config")
+    if is_yaml:
         with open(path) as handle:
             raw = yaml.safe_load(handle)
+        _check_sections(raw, path)
+    if overrides:
         raw = apply_overrides(raw, overrides)
-        fd, tmp = tempfile.mkstemp(suffix=".yaml", prefix="soapy_pwfs_")
+        # removed when the simulation is collected (TemporaryDirectory's finaliser)
+        kept = tempfile.TemporaryDirectory(prefix="soapy_pwfs_")
+        changed = f"{kept.name}/{os.path.basename(path)}"
+        with open(changed, "w") as handle:
+            yaml.safe_dump(raw, handle)
+        path = changed
+    try:
         try:
-            with os.fdopen(fd, "w") as handle:
-                yaml.safe_dump(raw, handle)
-            sim = soapy.Sim(tmp)
-        finally:
-            os.unlink(tmp)
-    else:
-        sim = soapy.Sim(path)
+            sim = soapy.Sim(path)
+        except KeyError as exc:  # Soapy indexes its sections and keys without a check
+            raise SoapyPluginError(
+                str(exc.args[0] if exc.args else exc),
+                f"missing from the Soapy configuration {config_file} (Soapy needs it)",
+            ) from None
+    except BaseException:
+        if kept is not None:
+            kept.cleanup()
+        raise
+    sim._soapy_pwfs_config_folder = kept
     if verbosity is not None:
         sim.config.sim.verbosity = int(verbosity)
+    _warn_on_saved_matrix(sim)
     return sim
+
+
+#: Sections Soapy 0.15 reads without a default (a missing one is a KeyError inside it).
+SOAPY_SECTIONS = ("Telescope", "Atmosphere", "WFS", "DM", "Science", "Reconstructor")
+
+
+def _check_sections(raw: Any, path: str) -> None:
+    """A Soapy YAML must be a mapping holding every section Soapy requires."""
+    if not isinstance(raw, Mapping):
+        raise SoapyPluginError(path, "a Soapy configuration must be a YAML mapping")
+    missing = [name for name in SOAPY_SECTIONS if name not in raw]
+    if missing:
+        raise SoapyPluginError(
+            missing[0],
+            f"section missing from the Soapy configuration {path} (Soapy needs "
+            f"{', '.join(SOAPY_SECTIONS)}; see conf/soapy/mkid_pwfs.yaml)",
+        )
+
+
+def _warn_on_saved_matrix(sim) -> None:
+    """Make ``sim.makeIMat()`` warn before it reuses a saved interaction matrix."""
+    import logging
+    import os
+
+    plain = sim.makeIMat
+
+    def make_imat(forceNew=False, *args, **kwargs):
+        name = sim.config.sim.simName
+        if not forceNew and name is not None and os.path.exists(os.path.join(name, "iMat.fits")):
+            logging.getLogger(__name__).warning(
+                "makeIMat() without forceNew=True loads %s (Soapy reuses any saved "
+                "matrix of the right size, even one made for another sensor or "
+                "another soapy_pwfs setting); pass forceNew=True after changing the WFS",
+                os.path.join(name, "iMat.fits"),
+            )
+        return plain(forceNew, *args, **kwargs)
+
+    sim.makeIMat = make_imat
 
 
 def run_soapy(

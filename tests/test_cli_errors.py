@@ -310,6 +310,243 @@ CASES = [
 ]
 
 
+# --- issue 22: bounded input, strict YAML, non-finite numbers, what ran, outputs -----
+
+
+def _good_text() -> str:
+    return yaml.safe_dump(small(loop={"frames": 20, "burn_in_frames": 5}))
+
+
+def _alias_bomb(levels: int = 9) -> str:
+    """A 0.3 kB flow list whose aliases expand to 10**levels values."""
+    items = ["&a0 [x, x, x, x, x, x, x, x, x, x]"]
+    for i in range(1, levels):
+        items.append(f"&a{i} [" + ", ".join([f"*a{i - 1}"] * 10) + "]")
+    return "[" + ", ".join(items) + "]"
+
+
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]  # closed again when the block ends
+
+
+def _folder(tmp, name: str) -> str:
+    (tmp / name).mkdir()
+    return str(tmp / name)
+
+
+def _foreign_folder(tmp):
+    (tmp / "mine").mkdir()
+    (tmp / "mine" / "results.csv").write_text("my,own\n1,2\n")
+    return str(tmp / "mine")
+
+
+def modal_run(tmp, damage: str = "crc"):
+    """A run folder for ``gains`` whose modal telemetry is damaged."""
+    run = tmp / "modal"
+    run.mkdir()
+    true = np.full((30, 4), 1234.5)
+    measured = np.full((30, 3 if damage == "shape" else 4), 1234.5)
+    arrays = {"strehl": np.full(30, 0.5), "residual_rms_nm": np.full(30, 100.0)}
+    np.savez(run / "telemetry.npz", **arrays, true_modes_nm=true, measured_modes_nm=measured)
+    summary = {"burn_in_frames": 5, "wavelengths_nm": [1700.0], "long_exposure_strehl": 0.5}
+    (run / "summary.json").write_text(json.dumps(summary))
+    if damage == "crc":  # one flipped bit inside true_modes_nm's data
+        data = bytearray((run / "telemetry.npz").read_bytes())
+        at = data.find(np.float64(1234.5).tobytes() * 8)
+        data[at + 3] ^= 0x10
+        (run / "telemetry.npz").write_bytes(bytes(data))
+    return str(run)
+
+
+def _soapy_without(tmp, section: str) -> str:
+    conf = Path(__file__).resolve().parents[1] / "conf" / "soapy" / "mkid_pwfs.yaml"
+    raw = yaml.safe_load(conf.read_text())
+    del raw[section]
+    return _write(tmp / "soapy.yaml", yaml.safe_dump(raw))
+
+
+def _paper_named(tmp, name: str) -> str:
+    spec = yaml.safe_load(Path(_paper("fig3_strehl_vs_magnitude")).read_text())
+    spec["config"] = str(
+        (Path(_paper("fig3_strehl_vs_magnitude")).parent / spec["config"]).resolve()
+    )
+    spec["name"] = name
+    return _write(tmp / "fig.yaml", yaml.safe_dump(spec))
+
+
+def _sweep(t, *extra):
+    return ["sweep", good(t), "--out", str(t / "s"), "--no-figures", *extra]
+
+
+CASES_ISSUE_22 = [
+    # strict YAML: duplicates, size, aliases (family 2 and 4)
+    (
+        "config-duplicate-key",
+        lambda t: ["info", _write(t / "d.yaml", _good_text() + "seed: 4\nseed: 5\n")],
+        "seed",
+    ),
+    (
+        "config-duplicate-section",
+        lambda t: ["info", _write(t / "d.yaml", _good_text() + "loop: {frames: 30}\n")],
+        "loop",
+    ),
+    (
+        "config-duplicate-nested-key",
+        lambda t: ["info", _write(t / "d.yaml", "wfs:\n  oversampling: 2\n  oversampling: 4\n")],
+        "wfs.oversampling",
+    ),
+    (
+        "config-alias-bomb",
+        lambda t: ["info", _write(t / "b.yaml", f"name: {_alias_bomb()}\n")],
+        "alias",
+    ),
+    (
+        "config-recursive-alias",
+        lambda t: ["info", _write(t / "r.yaml", "name: &a [*a]\n")],
+        "recursive",
+    ),
+    (
+        "config-too-large",
+        lambda t: ["info", _write(t / "big.yaml", "# " + "x" * 1_500_000 + "\n")],
+        "MiB",
+    ),
+    (
+        "config-too-many-values",
+        lambda t: ["info", _write(t / "v.yaml", "dm: {n_modes: [" + "1," * 150_000 + "1]}\n")],
+        "YAML values",
+    ),
+    ("set-alias-bomb", lambda t: ["info", good(t), "--set", f"name={_alias_bomb()}"], "name"),
+    # non-finite and overflowing numbers (family 5)
+    ("set-frames-inf", lambda t: ["info", good(t), "--set", "loop.frames=.inf"], "loop.frames"),
+    ("set-frames-nan", lambda t: ["info", good(t), "--set", "loop.frames=.nan"], "loop.frames"),
+    ("set-modes-1e400", lambda t: ["info", good(t), "--set", "dm.n_modes=1e400"], "dm.n_modes"),
+    (
+        "config-seed-inf",
+        lambda t: ["info", _write(t / "s.yaml", _good_text() + "seed: .inf\n")],
+        "seed",
+    ),
+    (
+        "config-frames-401-digits",
+        lambda t: ["info", _write(t / "f.yaml", "loop: {frames: 1" + "0" * 400 + "}\n")],
+        "loop.frames",
+    ),
+    ("run-frames-inf", lambda t: ["run", good(t), "--set", "loop.frames=.inf"], "loop.frames"),
+    ("sweep-param-frames-inf", lambda t: _sweep(t, "--param", "loop.frames=.inf"), "loop.frames"),
+    ("sweep-set-seed-inf", lambda t: _sweep(t, "--set", "seed=.inf"), "seed"),
+    (
+        "set-diameter-inf",
+        lambda t: ["info", good(t), "--set", "telescope.diameter_m=.inf"],
+        "telescope.diameter_m",
+    ),
+    (
+        "set-modulation-inf",
+        lambda t: ["info", good(t), "--set", "wfs.modulation_arcsec=1e400"],
+        "wfs.modulation_arcsec",
+    ),
+    # info and run read the same checks: run refused these at build, info took them
+    (
+        "info-L0-inf",
+        lambda t: ["info", good(t), "--set", "atmosphere.L0_m=.inf"],
+        "atmosphere.L0_m",
+    ),
+    ("run-L0-inf", lambda t: ["run", good(t), "--set", "atmosphere.L0_m=.inf"], "atmosphere.L0_m"),
+    (
+        "run-wind-inf",
+        lambda t: [
+            "run",
+            good(t),
+            "--set",
+            "atmosphere.layers=[{fraction: 1.0, wind_speed_m_s: .inf}]",
+        ],
+        "wind_speed_m_s",
+    ),
+    # outputs (family 1 and "also")
+    ("run-name-traversal", lambda t: ["run", good(t), "--set", "name=../../x"], "name"),
+    ("run-name-separator", lambda t: ["run", good(t), "--set", "name=a/b"], "name"),
+    (
+        "paper-name-traversal",
+        lambda t: ["paper", _paper_named(t, "../../x"), "--out", str(t / "p")],
+        "name",
+    ),
+    (
+        "run-photon-table-is-a-folder",
+        lambda t: [
+            "run",
+            good(t),
+            "--out",
+            str(t / "r"),
+            "--set",
+            "frame_builder.stream=true",
+            "--set",
+            f"frame_builder.photon_table_path={_folder(t, 'table.npz')}",
+        ],
+        "frame_builder.photon_table_path",
+    ),
+    (
+        "run-photon-table-under-a-file",
+        lambda t: [
+            "run",
+            good(t),
+            "--out",
+            str(t / "r"),
+            "--set",
+            "frame_builder.stream=true",
+            "--set",
+            f"frame_builder.photon_table_path={_file(t)}/photons.npz",
+        ],
+        "frame_builder.photon_table_path",
+    ),
+    (
+        "sweep-out-foreign-folder",
+        lambda t: ["sweep", good(t), "--out", _foreign_folder(t)],
+        "--out",
+    ),
+    # sweeps whose rows would not say what ran (family 2), or too large (family 4)
+    ("sweep-seed-axis", lambda t: _sweep(t, "--param", "seed=1,2"), "--seeds"),
+    ("sweep-variant-sets-seed", lambda t: _sweep(t, "--variant", "a:seed=3"), "--seeds"),
+    (
+        "sweep-frames-axis-and-frames",
+        lambda t: _sweep(t, "--param", "loop.frames=20,30", "--frames", "40"),
+        "--frames",
+    ),
+    (
+        "sweep-burn-in-axis-replaced",
+        lambda t: _sweep(t, "--param", "loop.burn_in_frames=30,40", "--frames", "20"),
+        "loop.burn_in_frames",
+    ),
+    (
+        "sweep-duplicate-values",
+        lambda t: _sweep(t, "--param", "photometry.magnitude=8,8.0"),
+        "twice",
+    ),
+    (
+        "sweep-too-many-points",
+        lambda t: _sweep(
+            t, "--param", "control.gain=0.1,0.2,0.3", "--seeds", "2", "--max-points", "5"
+        ),
+        "--max-points",
+    ),
+    (
+        "sweep-dask-unreachable",
+        lambda t: _sweep(t, "--scheduler", f"tcp://127.0.0.1:{_closed_port()}"),
+        "--scheduler",
+    ),
+    # user errors that were internal errors (family 5)
+    ("gains-damaged-modal-array", lambda t: ["gains", modal_run(t, "crc")], "true_modes_nm"),
+    (
+        "gains-modal-shapes-disagree",
+        lambda t: ["gains", modal_run(t, "shape")],
+        "measured_modes_nm",
+    ),
+    ("soapy-missing-section", lambda t: ["soapy", _soapy_without(t, "DM")], "DM"),
+]
+CASES += CASES_ISSUE_22
+
+
 @pytest.fixture
 def no_building(monkeypatch):
     """Fail the test if any case gets as far as building components."""

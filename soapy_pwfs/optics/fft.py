@@ -6,6 +6,14 @@ by the known constant once). FFTW wisdom goes in and out as bytes through a
 :class:`WisdomStore` given by the caller (``soapy_pwfs.cache.WisdomFile`` keeps it on
 disk so that FFTW_MEASURE planning is paid once per machine); this module reads and
 writes no files.
+
+Reproducibility: FFTW_MEASURE and FFTW_PATIENT time candidate algorithms, so two
+processes (or two caches of wisdom) may pick different ones, whose results differ in
+the last bits; a closed loop amplifies that (docs/reliability.md). FFTW_ESTIMATE
+chooses by a fixed heuristic, but FFTW also lets wisdom of a more rigorous planner
+override it. The ``estimate`` planner therefore never reads, writes or uses wisdom (the
+process's wisdom is set aside while it plans), so it gives the same plans, and the same
+numbers to the bit, whatever the cache holds.
 """
 
 from __future__ import annotations
@@ -123,8 +131,13 @@ class FFTBackend:
             raise ParameterError("threads", f"must be >= 1 (got {self.threads})")
         self.threads = int(self.threads)
         self.use_pyfftw = bool(self.use_pyfftw and HAVE_PYFFTW)
-        if self.use_pyfftw:
+        if self.use_pyfftw and self.uses_wisdom:
             self._load_wisdom()
+
+    @property
+    def uses_wisdom(self) -> bool:
+        """False for ``estimate``: its plans must not depend on what was measured before."""
+        return self.planner != "estimate"
 
     @property
     def complex_dtype(self) -> type:
@@ -195,16 +208,10 @@ class FFTBackend:
                 buffer = pyfftw.empty_aligned(shape, dtype=dtype)
                 buffer[...] = 0
             saved = buffer.copy()  # planning with FFTW_MEASURE overwrites the buffer
-            fftw = pyfftw.FFTW(
-                buffer,
-                buffer,
-                axes=axes,
-                direction="FFTW_FORWARD" if forward else "FFTW_BACKWARD",
-                flags=(_PLANNER_FLAGS[self.planner], "FFTW_DESTROY_INPUT"),
-                threads=self.threads,
-            )
+            fftw = self._new_fftw(buffer, axes, forward)
             buffer[...] = saved
-            self._save_wisdom()
+            if self.uses_wisdom:
+                self._save_wisdom()
             # execute() skips the 1/N scaling that __call__ would apply to inverse FFTs.
             return InPlaceFFT(buffer, fftw.execute)
         if buffer is None:
@@ -218,6 +225,29 @@ class FFTBackend:
             buffer[...] = transform(buffer, axes=axes, norm=norm, workers=workers, overwrite_x=True)
 
         return InPlaceFFT(buffer, execute)
+
+    def _new_fftw(self, buffer: np.ndarray, axes: tuple[int, ...], forward: bool):
+        def make():
+            return pyfftw.FFTW(
+                buffer,
+                buffer,
+                axes=axes,
+                direction="FFTW_FORWARD" if forward else "FFTW_BACKWARD",
+                flags=(_PLANNER_FLAGS[self.planner], "FFTW_DESTROY_INPUT"),
+                threads=self.threads,
+            )
+
+        if self.uses_wisdom:
+            return make()
+        # FFTW_ESTIMATE would take a measured plan from the process's wisdom: plan
+        # without it, then give it back to the backends that measure.
+        with _wisdom_lock:
+            kept = pyfftw.export_wisdom()
+            pyfftw.forget_wisdom()
+            try:
+                return make()
+            finally:
+                pyfftw.import_wisdom(kept)
 
     def _load_wisdom(self) -> None:
         data = self.wisdom.read() if self.wisdom is not None else None

@@ -392,7 +392,7 @@ CASES_ISSUE_22 = [
     (
         "config-duplicate-section",
         lambda t: ["info", _write(t / "d.yaml", _good_text() + "loop: {frames: 30}\n")],
-        "loop",
+        "loop: section given twice",
     ),
     (
         "config-duplicate-nested-key",
@@ -528,7 +528,7 @@ CASES_ISSUE_22 = [
         lambda t: _sweep(
             t, "--param", "control.gain=0.1,0.2,0.3", "--seeds", "2", "--max-points", "5"
         ),
-        "--max-points",
+        "more than 5",
     ),
     (
         "sweep-dask-unreachable",
@@ -653,3 +653,25 @@ def test_a_read_only_output_folder_is_refused_before_building(tmp_path, capsys, 
         locked.chmod(stat.S_IRWXU)
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--out" in err[0] and "cannot write" in err[0]
+
+
+def test_an_error_line_never_embeds_a_huge_value(tmp_path, capsys):
+    """A 0.2 kB file whose value expands to 10**4 items (within bounds): a short line."""
+    text = f"name: {_alias_bomb(levels=4)}\n"
+    assert len(text) < 300
+    assert cli.main(["info", _write(tmp_path / "n.yaml", text)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("soapy_pwfs: error: name: must be a string")
+    assert len(err[0]) < 200, len(err[0])
+
+
+def test_debug_is_accepted_after_the_soapy_command(tmp_path):
+    with pytest.raises(Exception, match="does not exist"):
+        cli.main(["soapy", str(tmp_path / "nope.yaml"), "--debug"])
+
+
+def test_a_key_given_twice_names_both_lines(tmp_path, capsys):
+    text = "seed: 3\nloop:\n  frames: 30\n  frames: 40\n"
+    assert cli.main(["info", _write(tmp_path / "d.yaml", text)]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "loop.frames" in line and "lines 3 and 4" in line

@@ -320,3 +320,25 @@ def test_every_plugin_key_is_documented():
     text = (ROOT / "docs" / "soapy.md").read_text()
     missing = [k.name for k in sp.PLUGIN_KEYS if f"| `{k.name}` |" not in text]
     assert not missing
+
+
+def test_a_soapy_yaml_with_simname_runs_with_overrides(tmp_path, capsys, caplog):
+    """Soapy copies its config into simName/<time>/ in aoinit: the changed YAML must live."""
+    import logging
+
+    from soapy_pwfs.cli import main
+
+    data = tmp_path / "soapy_data"
+    sets = [f"--set={k}={v}" for k, v in SMALL.items()]
+    code = main(["soapy", str(CONF), "--frames", "3", f"--set=simName={data}", *sets])
+    assert code == 0, capsys.readouterr().err
+    (copied,) = data.glob("*/conf.yaml")
+    assert yaml.safe_load(copied.read_text())["nIters"] == 3  # what ran, overrides included
+    assert (data / "iMat.fits").is_file()
+    # a plain makeIMat() now loads that matrix, as Soapy does: said, not silent
+    sim = sp.load_sim(CONF, {**SMALL, "simName": str(data), "nIters": 3})
+    sim.aoinit()
+    with caplog.at_level(logging.WARNING, logger="soapy_pwfs.soapy_plugin"):
+        sim.makeIMat()
+    warned = [r.getMessage() for r in caplog.records if r.name == "soapy_pwfs.soapy_plugin"]
+    assert len(warned) == 1 and "forceNew=True" in warned[0] and "iMat.fits" in warned[0]

@@ -26,16 +26,18 @@ from soapy_pwfs.experiments.paper import (
     run_paper_figure,
     sweep_variants,
 )
-from soapy_pwfs.experiments.records import (
-    RECORD_KEY,
-    UNSEALED,
-    row_problem,
-    row_text,
-    sealed,
-)
 from soapy_pwfs.experiments.sweep import fingerprint, run_sweep
-from soapy_pwfs.experiments.sweep_grid import override_mismatch
 from tests.helpers import small
+
+#: The integrity record of a row and the flag of a row written without one.
+RECORD_KEY, UNSEALED = "integrity", "no integrity record"
+
+
+def row_problem(row: dict) -> str | None:
+    from soapy_pwfs.experiments.records import row_problem as problem
+
+    return problem(row)
+
 
 ROOT = Path(__file__).resolve().parents[1]
 STORE = ROOT / "results" / "paper" / "store"
@@ -124,7 +126,7 @@ def test_a_row_without_a_record_is_read_and_flagged(tmp_path):
     fig = load_paper_figure(FIG6, "full")
     fp = next(iter(paper_sweep_points(fig)))
     row = json.loads((store / f"{fp}.json").read_text())
-    del row[RECORD_KEY]  # as written before records existed
+    row.pop(RECORD_KEY, None)  # as written before records existed
     (store / f"{fp}.json").write_text(json.dumps(row, indent=1))
     lines: list[str] = []
     rows = _fig6_rows(tmp_path, store, lines)
@@ -134,6 +136,8 @@ def test_a_row_without_a_record_is_read_and_flagged(tmp_path):
 
 
 def test_every_committed_stored_run_is_sealed_and_only_the_record_was_added():
+    from soapy_pwfs.experiments.records import row_text
+
     paths = sorted(STORE.glob("*.json"))
     assert len(paths) >= 320
     for path in paths:
@@ -146,6 +150,8 @@ def test_every_committed_stored_run_is_sealed_and_only_the_record_was_added():
 
 
 def test_the_record_covers_every_value_and_survives_the_json_round_trip():
+    from soapy_pwfs.experiments.records import sealed
+
     row = {"a": 0.1 + 0.2, "b": [1, 2.5, None], "c": {"inf": float("inf")}, "s": "x"}
     record = sealed(row)
     assert row_problem(json.loads(json.dumps(record))) is None
@@ -159,7 +165,7 @@ def test_seal_store_seals_old_rows_and_refuses_a_row_whose_fingerprint_lies(tmp_
     store.mkdir()
     for path in sorted(STORE.glob("*.json"))[:3]:
         row = json.loads(path.read_text())
-        del row[RECORD_KEY]
+        row.pop(RECORD_KEY, None)
         (store / path.name).write_text(json.dumps(row, indent=1))
     liar = sorted(store.glob("*.json"))[0]
     row = json.loads(liar.read_text())
@@ -173,6 +179,8 @@ def test_seal_store_seals_old_rows_and_refuses_a_row_whose_fingerprint_lies(tmp_
 
 def test_every_paper_grid_value_holds_in_the_configuration_that_runs():
     """The backstop of ``run_sweep`` never refuses the shipped figures."""
+    from soapy_pwfs.experiments.sweep_grid import override_mismatch
+
     for path in sorted((ROOT / "conf" / "paper").glob("*.yaml")):
         spec = yaml.safe_load(path.read_text())
         if spec.get("kind") != "sweep":
@@ -188,6 +196,8 @@ def test_every_paper_grid_value_holds_in_the_configuration_that_runs():
 
 
 def test_the_backstop_names_a_grid_value_the_run_would_not_use():
+    from soapy_pwfs.experiments.sweep_grid import override_mismatch
+
     config = config_from_dict(small())
     resolved = config_to_dict(config)
     assert override_mismatch(resolved, (("photometry.magnitude", 5),)) is None

@@ -22,7 +22,7 @@ import pytest
 import yaml
 
 from soapy_pwfs import cli
-from soapy_pwfs.cache import DiskCache, WisdomFile, exclusive_lock, hash_inputs
+from soapy_pwfs.cache import DiskCache, WisdomFile, hash_inputs
 from tests.helpers import small
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -97,6 +97,8 @@ def test_a_second_writer_of_one_out_is_refused_naming_the_first(tmp_path, capsys
 
 
 def test_a_second_sweep_into_one_folder_is_refused_naming_the_first(tmp_path, capsys):
+    from soapy_pwfs.cache import exclusive_lock
+
     out = tmp_path / "sweep"
     out.mkdir()
     with exclusive_lock(out / ".sweep.lock"):

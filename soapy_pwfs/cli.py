@@ -483,7 +483,10 @@ def cmd_cache(args) -> int:
             "SOAPY_PWFS_CACHE", f"{root} is a file, not a folder; point it at a folder"
         )
     ours, foreign = cache_entries(root)
-    size = sum(f.stat().st_size for f in ours)
+    size = 0
+    for path in ours:
+        with contextlib.suppress(OSError):  # removed meanwhile by another process
+            size += path.stat().st_size
     other = f"; {len(foreign)} other entries, not soapy_pwfs's" if foreign else ""
     _say(f"cache: {root} ({len(ours)} files, {size / 2**20:.1f} MiB{other})")
     if args.clear and root.exists():
@@ -645,7 +648,6 @@ def _add_sweep_command(sub, common: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--max-points",
         type=int,
-        default=100_000,
         help="refuse a grid of more points than this (default 100000)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the sweep figure")

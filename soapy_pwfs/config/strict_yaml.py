@@ -197,7 +197,8 @@ def load_text(text: str, source: str, key: str = "") -> Any:
         except ConfigError as exc:
             if not key:
                 raise
-            raise ConfigError(key, exc.reason) from None
+            inner = f"{exc.key}: " if exc.key and exc.key != "the top level" else ""
+            raise ConfigError(key, f"{inner}{exc.reason}") from None
         return loader.construct_document(node)
     except yaml.YAMLError as exc:
         raise ConfigError(key, f"{source} is not valid YAML: {_problem(exc)}") from None

@@ -329,8 +329,8 @@ def finished_rows(
     report = report or (lambda line: None)
     base = _base_dict(fig)
     points = expand_grid({}, sweep_variants(fig), _seed_list(base, fig.seeds))
-    here = _finished(sweep_dir, report)
     fate = "not tabulated: run the figure without --tables-only to recompute it"
+    here = _finished(sweep_dir, report, fate)
     shared = _store_rows(store, report, fate) if store is not None else {}
     rows = []
     for point in points:

@@ -331,7 +331,9 @@ def _write_tables(out_dir: Path, rows: list[dict]) -> None:
             )
 
 
-def _finished(out_dir: Path, report: Report | None = None) -> dict[str, dict]:
+def _finished(
+    out_dir: Path, report: Report | None = None, fate: str = "recomputing it"
+) -> dict[str, dict]:
     """Stored points by id; stray or damaged files are reported and ignored.
 
     A point whose integrity record does not match its content is reported by name and
@@ -363,7 +365,7 @@ def _finished(out_dir: Path, report: Report | None = None) -> dict[str, dict]:
             unsealed += 1
             row[UNSEALED_SOURCE_KEY] = UNSEALED
         elif problem is not None:
-            report(f"sweep: warning: recomputing {path.name}: {problem}")
+            report(f"sweep: warning: damaged point {path.name}: {problem}; {fate}")
             continue
         done[row["point_id"]] = row
     if unsealed:
@@ -473,7 +475,7 @@ def run_sweep(
     progress: Report | None = None,
     overrides: Mapping[str, Any] | None = None,
     store: str | Path | None = None,
-    max_points: int = MAX_POINTS,
+    max_points: int | None = None,
 ) -> list[dict]:
     """Run (or resume) a sweep and return its result rows.
 
@@ -505,8 +507,8 @@ def run_sweep(
         sweep using the same store is taken from it instead of run again (the paper's
         figures share their single-band and scheme runs this way). Every point this
         sweep finishes is added to it.
-    max_points : int
-        Most points the grid may have (:data:`~.sweep_grid.MAX_POINTS` by default).
+    max_points : int, optional
+        Most points the grid may have (default :data:`~.sweep_grid.MAX_POINTS`).
 
     Raises
     ------
@@ -524,7 +526,8 @@ def run_sweep(
         apply_override(base, key, value)
     seed_list = _seed_list(base, seeds)
     _check_sweep_inputs(grid, frames, scheduler)
-    n_points = check_grid(grid, variants, frames, len(seed_list), max_points)
+    cap = MAX_POINTS if max_points is None else max_points
+    n_points = check_grid(grid, variants, frames, len(seed_list), cap)
     if n_points >= REPORT_POINTS:
         report(
             f"sweep: {n_points} points; validating each configuration before any runs "

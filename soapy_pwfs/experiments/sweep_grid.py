@@ -70,6 +70,8 @@ def check_grid(
     ConfigError
         Naming ``--param`` / ``--variant`` / ``--frames`` / ``--max-points`` and the fix.
     """
+    if isinstance(max_points, bool) or not isinstance(max_points, int) or max_points < 1:
+        raise ConfigError("--max-points", f"must be an integer >= 1 (got {max_points!r})")
     for key, values in grid.items():
         if key == "seed":
             raise ConfigError("--param", f"'seed' cannot be a grid axis: {_SEED_FIX}")

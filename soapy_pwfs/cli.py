@@ -40,37 +40,47 @@ EXIT_SIGTERM = 143
 _stop_signal: list[int] = []
 
 
-def _write(stream, text: str) -> None:
-    """Write and flush ``text``, surviving a reader that went away (``... | head``).
+class _PipeSafe:
+    """A text stream whose reader may go away (``soapy_pwfs run ... | head``).
 
-    A closed pipe (EPIPE) must not turn a finished, saved run into a failure: the
-    stream is pointed at /dev/null (so no later write or the flush at exit fails) and
-    the command goes on to its real exit status.
+    A closed pipe (EPIPE) must not turn a finished, saved run into a failure: on the
+    first BrokenPipeError the file descriptor is pointed at /dev/null (so neither a
+    later write nor the flush at exit fails) and the command goes on to its own exit
+    status. Installed on stdout and stderr for the time of :func:`main`.
     """
-    if id(stream) in _closed_streams:
-        return
-    try:
-        stream.write(text)
-        stream.flush()
-    except BrokenPipeError:
-        _closed_streams.add(id(stream))
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+        self._gone = False
+
+    def write(self, text: str) -> int:
+        if not self._gone:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._reader_gone()
+        return len(text)
+
+    def flush(self) -> None:
+        if not self._gone:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._reader_gone()
+
+    def _reader_gone(self) -> None:
         import os
 
+        self._gone = True
         try:
             devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, stream.fileno())
+            os.dup2(devnull, self._stream.fileno())
             os.close(devnull)
         except (OSError, ValueError, AttributeError):
-            pass  # not a file descriptor (a test's capture): skipping writes is enough
+            pass  # not a file descriptor (a test's capture): dropping the text is enough
 
-
-#: Streams whose reader went away (by id); written to no more.
-_closed_streams: set[int] = set()
-
-
-def _say(*parts: object, file=None) -> None:
-    """``print`` through :func:`_write` (stdout unless ``file``)."""
-    _write(file or sys.stdout, " ".join(str(p) for p in parts) + "\n")
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
 
 
 class UsageError(ConfigError):
@@ -104,16 +114,17 @@ class Progress:
         if self.tty:
             if now - self._last > 0.2 or done == total:
                 bar = "#" * int(30 * frac)
-                end = "\n" if done == total else ""
-                _write(
-                    self.stream, f"\r{self.label} [{bar:<30}] {text[len(self.label) + 1 :]}{end}"
-                )
+                self.stream.write(f"\r{self.label} [{bar:<30}] {text[len(self.label) + 1 :]}")
                 self._last = now
+                if done == total:
+                    self.stream.write("\n")
+                self.stream.flush()
         else:
             decile = int(10 * frac)
             if decile != self._last_decile:
                 self._last_decile = decile
-                _write(self.stream, text + "\n")
+                self.stream.write(text + "\n")
+                self.stream.flush()
 
 
 def _yaml_value(key: str, text: str, option: str = "--set"):
@@ -141,7 +152,7 @@ def _parse_overrides(pairs: list[str], option: str = "--set") -> dict:
 
 
 def _warn(line: str) -> None:
-    _say(f"soapy_pwfs: warning: {line}", file=sys.stderr)
+    print(f"soapy_pwfs: warning: {line}", file=sys.stderr)
 
 
 def _load(args) -> object:
@@ -168,21 +179,21 @@ def cmd_info(args) -> int:
     config = _load(args)
     info = derived_quantities(config)
     if args.json:
-        _say(json.dumps(info, indent=2))
+        print(json.dumps(info, indent=2))
         return 0
     s = info["sampling"]
-    _say(f"config: {args.config}  ({config.name})")
-    _say(
+    print(f"config: {args.config}  ({config.name})")
+    print(
         f"sampling: {s['phase_px_across_pupil']} phase px across the pupil "
         f"({s['phase_pixel_m'] * 100:.1f} cm), {s['detector_pupil_px']} detector px per pupil, "
         f"detector {s['detector_frame_px']}x{s['detector_frame_px']}, FFT {s['fft_size_px']}^2"
     )
-    _say(
+    print(
         f"focal plane: {s['focal_px_per_lambda_over_d']:.2f} px per lambda/D, field "
         f"{s['focal_field_lambda_over_d']:g} lambda/D across (every band)"
     )
-    _say(f"modulation: {config.wfs.modulation_arcsec:g} arcsec on sky")
-    _say(
+    print(f"modulation: {config.wfs.modulation_arcsec:g} arcsec on sky")
+    print(
         f"{'band nm':>8} {'r0 m':>7} {'l/D mas':>8} {'mod l/D':>8} {'points':>6} "
         f"{'photons/frame':>14} {'R':>6}"
     )
@@ -194,14 +205,14 @@ def cmd_info(args) -> int:
             if b["resolving_power"] == float("inf")
             else f"{b['resolving_power']:.1f}"
         )
-        _say(
+        print(
             f"{b['wavelength_nm']:8.0f} {b['r0_m']:7.3f} {b['lambda_over_d_arcsec'] * 1e3:8.2f} "
             f"{b['modulation_lambda_over_d']:8.2f} {b['modulation_points']:6d} "
             f"{b['photons_per_frame']:14.4g} {r:>6}"
         )
     sci = info["science"]
     budget = info["fitting_error_budget"]
-    _say(
+    print(
         f"science: {sci['wavelength_nm']:g} nm, r0 {sci['r0_m']:.3f} m, "
         f"D/r0 {sci['d_over_r0']:.1f}; "
         f"{info['dm_modes']} KL modes: fitting {budget['fitting_rad2']:.3f} rad^2, servo "
@@ -209,7 +220,7 @@ def cmd_info(args) -> int:
         "(Kolmogorov budget without noise or aliasing; a simulated loop with a finite "
         "outer scale and phase sampling usually does better)"
     )
-    _say(
+    print(
         f"scheme: {control_scheme(config).name}, detector: {config.detector.type}, "
         f"gain {config.control.gain:g}, delay {config.control.delay_frames} frame(s)"
     )
@@ -247,10 +258,10 @@ def _run_and_write(args, config, derived: dict, out: Path) -> int:
     from soapy_pwfs.loop import Simulation
     from soapy_pwfs.outputs import write_run
 
-    _say(f"soapy_pwfs run: {args.config} -> {out}", file=sys.stderr)
+    print(f"soapy_pwfs run: {args.config} -> {out}", file=sys.stderr)
     t0 = time.perf_counter()
     sim = Simulation(config, progress=Progress("calibration (modes)"))
-    _say(
+    print(
         f"set-up {time.perf_counter() - t0:.1f} s "
         f"({', '.join(f'{k} {v:.1f}' for k, v in sim.components.timings_s.items())})",
         file=sys.stderr,
@@ -271,24 +282,29 @@ def _run_and_write(args, config, derived: dict, out: Path) -> int:
         # The disk filled up (or the folder went) while the run was being written:
         # the numbers of the finished run still reach the user.
         rescued = json.dumps({"out": str(out), "seed": config.seed, **summary}, default=str)
-        _say(
+        print(
             f"soapy_pwfs: the run finished but was not saved; its summary: {rescued}",
             file=sys.stderr,
         )
         raise
+    if stops:
+        print(
+            "soapy_pwfs: stopped while the run folder was written: it was completed first",
+            file=sys.stderr,
+        )
     if result.empty_frames:
         _warn(
             f"{result.empty_frames} of {len(result.strehl)} frames had no detected counts: "
             "their slopes are 0 and the loop held its command"
         )
     if result.interrupted:
-        _say(
+        print(
             f"interrupted after {len(result.strehl)} frames: those frames are saved in {out}",
             file=sys.stderr,
         )
     if "note" in summary:
-        _say(f"soapy_pwfs: {summary['note']}", file=sys.stderr)
-    _say(
+        print(f"soapy_pwfs: {summary['note']}", file=sys.stderr)
+    print(
         f"long-exposure Strehl {_fmt(summary['long_exposure_strehl'], '.4f')} at "
         f"{config.science.wavelength_nm:g} nm, residual "
         f"{_fmt(summary['residual_rms_nm_mean'], '.1f')} nm RMS, "
@@ -303,8 +319,8 @@ def _signals_deferred():
 
     The first Ctrl-C ends the loop and the frames are written; a second one (or a
     batch system's SIGTERM) during the write would remove the staging folder and lose
-    them. It is noted instead (one line), and the command exits 130/143 once the run
-    folder is complete.
+    them. It is noted instead, said once the run folder is complete, and the command
+    then exits 130/143.
     """
     import signal
     import threading
@@ -314,9 +330,7 @@ def _signals_deferred():
         yield caught
         return
 
-    def defer(signum, frame):
-        if not caught:
-            _write(sys.stderr, "soapy_pwfs: writing the run folder; stopping once it is written\n")
+    def defer(signum, frame):  # no print here: it could re-enter a write to stderr
         caught.append(signum)
         _stop_signal.append(signum)
 
@@ -340,8 +354,8 @@ def cmd_bench(args) -> int:
     if getattr(args, "stream", False):
         out = args.out if args.out != DEFAULT_BENCH_OUT else "benchmarks/results/bench_stream.json"
         preflight.check_output_file(Path(out), suffixes=(".json",))
-        result = run_stream_benchmark(out, report=lambda line: _say(line, file=sys.stderr))
-        _say(json.dumps(result["summary"], indent=2))
+        result = run_stream_benchmark(out, report=lambda line: print(line, file=sys.stderr))
+        print(json.dumps(result["summary"], indent=2))
         return EXIT_OK
     preflight.check_output_file(Path(args.out), suffixes=(".json",))
     result = run_benchmarks(
@@ -349,9 +363,9 @@ def cmd_bench(args) -> int:
         quick=args.quick,
         out=args.out,
         peers=args.peers,
-        report=lambda line: _say(line, file=sys.stderr),
+        report=lambda line: print(line, file=sys.stderr),
     )
-    _say(json.dumps(result["summary"], indent=2))
+    print(json.dumps(result["summary"], indent=2))
     return 0
 
 
@@ -386,7 +400,7 @@ def cmd_sweep(args) -> int:
         frames=args.frames,
         variants=variants,
         scheduler=args.scheduler,
-        progress=lambda line: _say(line, file=sys.stderr),
+        progress=lambda line: print(line, file=sys.stderr),
         overrides=_parse_overrides(args.set),
         store=args.store,
         max_points=args.max_points,
@@ -395,8 +409,8 @@ def cmd_sweep(args) -> int:
         from soapy_pwfs.analysis.sweep_figures import plot_sweep
 
         for path in plot_sweep(Path(args.out)):
-            _say(f"figure: {path}", file=sys.stderr)
-    _say(f"wrote {len(table)} rows to {Path(args.out) / 'results.csv'}")
+            print(f"figure: {path}", file=sys.stderr)
+    print(f"wrote {len(table)} rows to {Path(args.out) / 'results.csv'}")
     return 0
 
 
@@ -421,13 +435,13 @@ def cmd_paper(args) -> int:
             out=out,
             overrides=overrides,
             scheduler=args.scheduler,
-            progress=lambda line: _say(line, file=sys.stderr),
+            progress=lambda line: print(line, file=sys.stderr),
             tables_only=args.tables_only,
             store=args.store,
             only_variants=variants,
         )
         for path in paths:
-            _say(f"wrote {path}")
+            print(f"wrote {path}")
     return 0
 
 
@@ -438,7 +452,7 @@ def cmd_flux(args) -> int:
     config = _load(args)
     preflight.check_output_dir(Path(args.out))
     for path in magnitude_flux_figure(config, Path(args.out)):
-        _say(f"wrote {path}")
+        print(f"wrote {path}")
     return 0
 
 
@@ -455,7 +469,7 @@ def cmd_gains(args) -> int:
     except (ValueError, KeyError) as exc:
         raise ConfigError(args.run, str(exc)) from None
     for path in paths:
-        _say(f"wrote {path}")
+        print(f"wrote {path}")
     return 0
 
 
@@ -469,7 +483,7 @@ def cmd_plot(args) -> int:
         raise ConfigError("--smooth", f"must be >= 1 frame (got {args.smooth})")
     preflight.check_output_file(Path(args.out), suffixes=(".png", ".pdf", ".svg"))
     path = compare_runs([Path(r) for r in args.runs], Path(args.out), smooth=args.smooth)
-    _say(f"wrote {path}")
+    print(f"wrote {path}")
     return 0
 
 
@@ -488,14 +502,14 @@ def cmd_cache(args) -> int:
         with contextlib.suppress(OSError):  # removed meanwhile by another process
             size += path.stat().st_size
     other = f"; {len(foreign)} other entries, not soapy_pwfs's" if foreign else ""
-    _say(f"cache: {root} ({len(ours)} files, {size / 2**20:.1f} MiB{other})")
+    print(f"cache: {root} ({len(ours)} files, {size / 2**20:.1f} MiB{other})")
     if args.clear and root.exists():
         try:
             removed, freed, kept = clear_cache(root)
         except ValueError as exc:
             raise ConfigError("SOAPY_PWFS_CACHE", str(exc)) from None
         kept_text = f"; kept {len(kept)} entries soapy_pwfs did not write" if kept else ""
-        _say(f"cleared: removed {removed} files ({freed / 2**20:.1f} MiB){kept_text}")
+        print(f"cleared: removed {removed} files ({freed / 2**20:.1f} MiB){kept_text}")
     return 0
 
 
@@ -507,7 +521,7 @@ def cmd_soapy(args) -> int:
     try:
         from soapy_pwfs import soapy_plugin
     except ImportError as exc:
-        _say(f"soapy_pwfs: {exc}", file=sys.stderr)
+        print(f"soapy_pwfs: {exc}", file=sys.stderr)
         return 2
     overrides = _parse_overrides(args.set)
     if args.frames is not None:
@@ -517,16 +531,16 @@ def cmd_soapy(args) -> int:
     except soapy_plugin.confParse.ConfigurationError as exc:  # Soapy's own config errors
         if isinstance(exc, ConfigError):
             raise
-        _say(f"soapy_pwfs: Soapy configuration error: {exc}", file=sys.stderr)
+        print(f"soapy_pwfs: Soapy configuration error: {exc}", file=sys.stderr)
         return 2
-    _say(f"Soapy {soapy_plugin.soapy.__version__}, WFS: {', '.join(result.wfs_types)}")
+    print(f"Soapy {soapy_plugin.soapy.__version__}, WFS: {', '.join(result.wfs_types)}")
     for i, strehl in enumerate(result.long_strehl):
         wavelength_nm = float(sim.config.scis[i].wavelength) * 1e9
-        _say(
+        print(
             f"science camera {i}: long-exposure Strehl at {wavelength_nm:.0f} nm "
             f"after {result.frames} frames: {strehl:.3f}"
         )
-    _say(f"set-up {result.setup_s:.1f} s, loop {result.seconds_per_frame * 1e3:.1f} ms/frame")
+    print(f"set-up {result.setup_s:.1f} s, loop {result.seconds_per_frame * 1e3:.1f} ms/frame")
     return 0
 
 
@@ -543,9 +557,9 @@ def cmd_dispersion(args) -> int:
     result = compute_study(study)
     paths = write_study(study, result, Path(args.out))
     for line in format_summary(result, study.limit_px):
-        _say(line)
+        print(line)
     for path in paths:
-        _say(f"wrote {path}")
+        print(f"wrote {path}")
     return 0
 
 
@@ -800,7 +814,8 @@ def main(argv: list[str] | None = None) -> int:
         raise KeyboardInterrupt
 
     _stop_signal.clear()
-    _closed_streams.clear()
+    streams = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = _PipeSafe(sys.stdout), _PipeSafe(sys.stderr)
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -815,24 +830,24 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ParameterError) as exc:
         if debug:
             raise
-        _say(f"soapy_pwfs: error: {_one_line(exc)}", file=sys.stderr)
+        print(f"soapy_pwfs: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except OutputError as exc:
         if debug:
             raise
-        _say(f"soapy_pwfs: output error: {_one_line(exc)}", file=sys.stderr)
+        print(f"soapy_pwfs: output error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_OUTPUT
     except KeyboardInterrupt:
         if debug:
             import traceback
 
             traceback.print_exc()
-        _say("soapy_pwfs: interrupted", file=sys.stderr)
+        print("soapy_pwfs: interrupted", file=sys.stderr)
         return _interrupted_status()
     except Exception as exc:
         if debug:
             raise
-        _say(
+        print(
             f"soapy_pwfs: internal error: {type(exc).__name__}: {_one_line(exc)} "
             "(rerun with --debug for the traceback and please report it)",
             file=sys.stderr,
@@ -842,7 +857,8 @@ def main(argv: list[str] | None = None) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         for stream in (sys.stdout, sys.stderr):  # a reader gone now must not fail the exit
-            _write(stream, "")
+            stream.flush()
+        sys.stdout, sys.stderr = streams
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -124,7 +124,7 @@ def test_a_second_ctrl_c_while_writing_keeps_the_frames(tmp_path, monkeypatch, c
     status = cli.main(["run", _config(tmp_path), "--out", str(out), "--no-figures"])
     err = capsys.readouterr().err
     assert status == 130
-    assert "stopping once it is written" in err
+    assert "stopped while the run folder was written: it was completed first" in err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["frames"] == 20  # every frame kept
     with np.load(out / "telemetry.npz") as data:

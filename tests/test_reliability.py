@@ -406,7 +406,8 @@ def test_a_failed_wisdom_write_leaves_no_temporary(tmp_path, monkeypatch):
             raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(soapy_pwfs.cache.os, "fdopen", lambda *a: FullDisk(real_fdopen(*a)))
-    backend = FFTBackend(threads=1, planner="estimate", wisdom=WisdomFile(tmp_path / "w.bin"))
+    # measure: estimate plans never touch wisdom (they must not depend on it)
+    backend = FFTBackend(threads=1, planner="measure", wisdom=WisdomFile(tmp_path / "w.bin"))
     backend.plan((1, 8, 8), forward=True)  # plans, then tries to save the wisdom
     assert list(tmp_path.iterdir()) == []
 
@@ -418,7 +419,7 @@ def test_wisdom_round_trips_through_its_file(tmp_path):
     if not fft.HAVE_PYFFTW:
         pytest.skip("no pyfftw")
     store = WisdomFile(tmp_path / "w.bin")
-    fft.FFTBackend(threads=1, planner="estimate", wisdom=store).plan((1, 12, 12), forward=True)
+    fft.FFTBackend(threads=1, planner="measure", wisdom=store).plan((1, 12, 12), forward=True)
     saved = store.read()
     assert saved == fft.export_wisdom() and b"(fftw" in saved
     assert fft.import_wisdom(saved)
@@ -432,7 +433,7 @@ def test_damaged_wisdom_is_ignored(tmp_path):
         pytest.skip("no pyfftw")
     (tmp_path / "w.bin").write_bytes(b"\x80\x04garbage")
     assert not import_wisdom(b"\x80\x04garbage")
-    backend = FFTBackend(threads=1, planner="estimate", wisdom=WisdomFile(tmp_path / "w.bin"))
+    backend = FFTBackend(threads=1, planner="measure", wisdom=WisdomFile(tmp_path / "w.bin"))
     plan = backend.plan((1, 8, 8), forward=True)
     plan.buffer[...] = 1
     plan.execute()

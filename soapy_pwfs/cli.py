@@ -23,12 +23,11 @@ plans, matplotlib, dask, Soapy).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
 from pathlib import Path
-
-import yaml
 
 from soapy_pwfs import preflight
 from soapy_pwfs.errors import ConfigError, OutputError, ParameterError
@@ -42,6 +41,49 @@ EXIT_SIGTERM = 143
 
 #: The signal that stopped this process (SIGINT or SIGTERM), set by the handler.
 _stop_signal: list[int] = []
+
+
+class _PipeSafe:
+    """A text stream whose reader may go away (``soapy_pwfs run ... | head``).
+
+    A closed pipe (EPIPE) must not turn a finished, saved run into a failure: on the
+    first BrokenPipeError the file descriptor is pointed at /dev/null (so neither a
+    later write nor the flush at exit fails) and the command goes on to its own exit
+    status. Installed on stdout and stderr for the time of :func:`main`.
+    """
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+        self._gone = False
+
+    def write(self, text: str) -> int:
+        if not self._gone:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._reader_gone()
+        return len(text)
+
+    def flush(self) -> None:
+        if not self._gone:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._reader_gone()
+
+    def _reader_gone(self) -> None:
+        import os
+
+        self._gone = True
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, self._stream.fileno())
+            os.close(devnull)
+        except (OSError, ValueError, AttributeError):
+            pass  # not a file descriptor (a test's capture): dropping the text is enough
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
 
 
 class UsageError(ConfigError):
@@ -89,16 +131,15 @@ class Progress:
 
 
 def _yaml_value(key: str, text: str, option: str = "--set"):
-    """A value typed on the command line, read as YAML (``1e-6`` is a number)."""
-    from soapy_pwfs.config.loader import number_from_text
+    """A value typed on the command line, read as YAML (``1e-6`` is a number).
 
-    try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        problem = getattr(exc, "problem", None) or "invalid YAML"
-        raise ConfigError(
-            key, f"{option} value {text!r} is not valid YAML ({problem}); quote it or fix it"
-        ) from None
+    Read by the configuration's own strict reader: bounded size and aliases, and an
+    error that names ``key`` and quotes the value cut short.
+    """
+    from soapy_pwfs.config.loader import number_from_text
+    from soapy_pwfs.config.strict_yaml import load_text, short_repr
+
+    value = load_text(text, f"{option} value {short_repr(text)}", key)
     return number_from_text(value)
 
 
@@ -181,14 +222,26 @@ def _fmt(value, spec: str) -> str:
 def cmd_run(args) -> int:
     """Build, run and write a run folder."""
     from soapy_pwfs.info import derived_quantities
-    from soapy_pwfs.loop import Simulation
-    from soapy_pwfs.outputs import check_run_folder, run_folder_bytes, write_run
+    from soapy_pwfs.outputs import check_run_folder, run_folder_bytes, run_folder_lock
 
     plan = _load(args)
     config = plan.config
     derived = derived_quantities(plan)
     out = Path(args.out) if args.out else Path("runs") / f"{config.name}_seed{config.seed}"
-    check_run_folder(out, run_folder_bytes(config, derived))  # before anything is computed
+    # every output path before anything is computed: the run folder (room included)
+    # and the files the configuration names
+    check_run_folder(out, run_folder_bytes(config, derived))
+    preflight.check_config_outputs(config)
+    with run_folder_lock(out):  # a second run to the same --out is refused, naming us
+        return _run_and_write(args, plan, derived, out)
+
+
+def _run_and_write(args, plan, derived: dict, out: Path) -> int:
+    """The body of ``run`` once its outputs are checked and locked."""
+    from soapy_pwfs.loop import Simulation
+    from soapy_pwfs.outputs import write_run
+
+    config = plan.config
     print(f"soapy_pwfs run: {args.config} -> {out}", file=sys.stderr)
     t0 = time.perf_counter()
     sim = Simulation(plan, progress=Progress("calibration (modes)"))
@@ -201,13 +254,14 @@ def cmd_run(args) -> int:
     result = sim.run(on_frame=lambda k, n, s: bar(k + 1, n, f"Strehl {s:.3f}"))
     summary = result.summary(config.loop.burn_in_frames)
     try:
-        write_run(
-            out,
-            sim.components,
-            result,
-            derived,
-            figures=config.output.figures and not args.no_figures,
-        )
+        with _signals_deferred() as stops:  # a second Ctrl-C must not drop the frames
+            write_run(
+                out,
+                sim.components,
+                result,
+                derived,
+                figures=config.output.figures and not args.no_figures,
+            )
     except OutputError:
         # The disk filled up (or the folder went) while the run was being written:
         # the numbers of the finished run still reach the user.
@@ -217,6 +271,11 @@ def cmd_run(args) -> int:
             file=sys.stderr,
         )
         raise
+    if stops:
+        print(
+            "soapy_pwfs: stopped while the run folder was written: it was completed first",
+            file=sys.stderr,
+        )
     if result.empty_frames:
         _warn(
             f"{result.empty_frames} of {len(result.strehl)} frames had no detected counts: "
@@ -235,7 +294,36 @@ def cmd_run(args) -> int:
         f"{_fmt(summary['residual_rms_nm_mean'], '.1f')} nm RMS, "
         f"{summary['seconds_per_frame'] * 1e3:.1f} ms/frame; wrote {out}"
     )
-    return _interrupted_status() if result.interrupted else EXIT_OK
+    return _interrupted_status() if result.interrupted or stops else EXIT_OK
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold SIGINT/SIGTERM off while a finished run is written; yields the signals caught.
+
+    The first Ctrl-C ends the loop and the frames are written; a second one (or a
+    batch system's SIGTERM) during the write would remove the staging folder and lose
+    them. It is noted instead, said once the run folder is complete, and the command
+    then exits 130/143.
+    """
+    import signal
+    import threading
+
+    caught: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield caught
+        return
+
+    def defer(signum, frame):  # no print here: it could re-enter a write to stderr
+        caught.append(signum)
+        _stop_signal.append(signum)
+
+    previous = {sig: signal.signal(sig, defer) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield caught
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 DEFAULT_BENCH_OUT = "benchmarks/results/bench.json"
@@ -299,6 +387,7 @@ def cmd_sweep(args) -> int:
         progress=lambda line: print(line, file=sys.stderr),
         overrides=_parse_overrides(args.set),
         store=args.store,
+        max_points=args.max_points,
     )
     if not args.no_figures:
         from soapy_pwfs.experiments.sweep_figures import plot_sweep
@@ -355,10 +444,10 @@ def cmd_gains(args) -> int:
     """Optical gains of KL modes from a run folder."""
     from soapy_pwfs.analysis.optical_gains import run_optical_gains
 
-    run = preflight.check_run_dir(args.run, need_modes=True)
     bad = [m for m in args.modes if m < 0]
     if bad:
         raise ConfigError("--modes", f"mode indices must be >= 0 (got {bad})")
+    run = preflight.check_run_dir(args.run, need_modes=True)  # modal arrays checked too
     try:
         paths = run_optical_gains(run, tuple(args.modes))
     except (ValueError, KeyError) as exc:
@@ -383,22 +472,28 @@ def cmd_plot(args) -> int:
 
 
 def cmd_cache(args) -> int:
-    """Show or clear the set-up cache."""
-    import shutil
-
-    from soapy_pwfs.cache import default_cache_dir
+    """Show or clear the set-up cache (only the files soapy_pwfs wrote are touched)."""
+    from soapy_pwfs.cache import cache_entries, clear_cache, default_cache_dir
 
     root = default_cache_dir()
     if root.exists() and not root.is_dir():
         raise ConfigError(
             "SOAPY_PWFS_CACHE", f"{root} is a file, not a folder; point it at a folder"
         )
-    files = sorted(root.glob("*")) if root.exists() else []
-    size = sum(f.stat().st_size for f in files if f.is_file())
-    print(f"cache: {root} ({len(files)} files, {size / 2**20:.1f} MiB)")
+    ours, foreign = cache_entries(root)
+    size = 0
+    for path in ours:
+        with contextlib.suppress(OSError):  # removed meanwhile by another process
+            size += path.stat().st_size
+    other = f"; {len(foreign)} other entries, not soapy_pwfs's" if foreign else ""
+    print(f"cache: {root} ({len(ours)} files, {size / 2**20:.1f} MiB{other})")
     if args.clear and root.exists():
-        shutil.rmtree(root)
-        print("cleared")
+        try:
+            removed, freed, kept = clear_cache(root)
+        except ValueError as exc:
+            raise ConfigError("SOAPY_PWFS_CACHE", str(exc)) from None
+        kept_text = f"; kept {len(kept)} entries soapy_pwfs did not write" if kept else ""
+        print(f"cleared: removed {removed} files ({freed / 2**20:.1f} MiB){kept_text}")
     return 0
 
 
@@ -599,6 +694,11 @@ def _add_sweep_command(sub, common: argparse.ArgumentParser) -> None:
         "control.band=0' (repeat for several)",
     )
     p.add_argument("--seeds", type=int, default=4, help="atmospheres per grid point")
+    p.add_argument(
+        "--max-points",
+        type=int,
+        help="refuse a grid of more points than this (default 100000)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the sweep figure")
     p.add_argument("--frames", type=int, help="frames per run")
     p.add_argument("--out", required=True, help="sweep folder (resumed if it exists)")
@@ -713,7 +813,9 @@ def _add_cache_command(sub, common: argparse.ArgumentParser) -> None:
 
 def _add_soapy_command(sub, common: argparse.ArgumentParser) -> None:
     """``soapy_pwfs soapy``."""
-    p = sub.add_parser("soapy", help="run a Soapy YAML with our WFS plugged in (needs soapy)")
+    p = sub.add_parser(
+        "soapy", parents=[common], help="run a Soapy YAML with our WFS plugged in (needs soapy)"
+    )
     p.add_argument("config", help="Soapy YAML, or the shipped name soapy/mkid_pwfs")
     _add_set_option(p, "override a Soapy key, e.g. --set WFS.0.scheme=summed --set nIters=100")
     p.add_argument("--frames", type=int, help="loop frames (Soapy's nIters)")
@@ -738,8 +840,15 @@ def _add_examples_command(sub, common: argparse.ArgumentParser) -> None:
     p.set_defaults(func=cmd_examples)
 
 
+#: Longest error line (characters): no value's repr turns it into pages.
+MAX_ERROR_CHARS = 400
+
+
 def _one_line(text: str) -> str:
-    return " ".join(str(text).split()) or "(no message)"
+    line = " ".join(str(text).split()) or "(no message)"
+    if len(line) > MAX_ERROR_CHARS:
+        line = f"{line[:MAX_ERROR_CHARS]}... (cut: {len(line)} characters)"
+    return line
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -758,6 +867,8 @@ def main(argv: list[str] | None = None) -> int:
         raise KeyboardInterrupt
 
     _stop_signal.clear()
+    streams = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = _PipeSafe(sys.stdout), _PipeSafe(sys.stderr)
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -804,6 +915,9 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        for stream in (sys.stdout, sys.stderr):  # a reader gone now must not fail the exit
+            stream.flush()
+        sys.stdout, sys.stderr = streams
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -165,6 +165,13 @@ def calibration_inputs(plan: Plan) -> dict:
                 "reduction": plan.scheme.reduction.cache_key(),
                 "pushpull_nm": config.control.pushpull_nm,
                 "precision": config.numerics.precision,
+                # estimate plans are the same in every process: an estimate run never
+                # reuses a matrix measured under another process's timed plans
+                **(
+                    {"fft_planner": config.numerics.fft_planner}
+                    if config.numerics.fft_planner != "measure"
+                    else {}
+                ),
             },
             default=str,
         )

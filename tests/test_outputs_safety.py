@@ -28,8 +28,8 @@ from tests.helpers import small
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _config(tmp_path, frames: int = 20) -> str:
-    path = tmp_path / "run.yaml"
+def _config(tmp_path, frames: int = 20, name: str = "run.yaml") -> str:
+    path = tmp_path / name
     path.write_text(yaml.safe_dump(small(loop={"frames": frames, "burn_in_frames": 5})))
     return str(path)
 
@@ -73,7 +73,8 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout_s: float = 120.0) -> b
 
 
 def test_a_second_writer_of_one_out_is_refused_naming_the_first(tmp_path, capsys):
-    cfg, out = _config(tmp_path, frames=100_000), tmp_path / "run"
+    # its own file: the second run's must not replace it before the first has read it
+    cfg, out = _config(tmp_path, frames=100_000, name="long.yaml"), tmp_path / "run"
     env = {**os.environ, "SOAPY_PWFS_CACHE": os.environ["SOAPY_PWFS_CACHE"]}
     first = subprocess.Popen(
         [sys.executable, "-m", "soapy_pwfs", "run", cfg, "--out", str(out), "--no-figures"],

@@ -342,3 +342,67 @@ def test_a_soapy_yaml_with_simname_runs_with_overrides(tmp_path, capsys, caplog)
         sim.makeIMat()
     warned = [r.getMessage() for r in caplog.records if r.name == "soapy_pwfs.soapy_plugin"]
     assert len(warned) == 1 and "forceNew=True" in warned[0] and "iMat.fits" in warned[0]
+
+
+# --- photometry: Soapy's own convention, or ours, never a silent mixture
+
+
+def _soapy_photons(wfs, sim) -> float:
+    """What Soapy's own WFSs count: photometric_zp x pupil area x 10^(-GSMag/2.5) x
+    exposureTime (soapy.wfs.shackhartmann.photons_per_mag), times the WFS throughput."""
+    from soapy.wfs.shackhartmann import photons_per_mag
+
+    cfg = sim.config
+    phase_scale = cfg.tel.telDiam / cfg.sim.pupilSize
+    exposure = cfg.wfss[0].exposureTime or cfg.sim.loopTime
+    return (
+        photons_per_mag(
+            cfg.wfss[0].GSMag, wfs.mask, phase_scale, exposure, cfg.wfss[0].photometric_zp
+        )
+        * cfg.wfss[0].throughput
+    )
+
+
+def test_soapy_photometry_counts_what_soapy_counts():
+    s = small_sim(**{"WFS.0.photometry_model": "soapy", "WFS.0.photometric_zp": 3e9})
+    s.aoinit()
+    wfs = s.wfss[0]
+    np.testing.assert_allclose(wfs.photons_per_band, _soapy_photons(wfs, s), rtol=1e-12)
+    # the shipped YAML asks for ours (the paper's equal flux from the V-band zero point
+    # and the band widths): another number than Soapy's default zero point gives
+    ours = small_sim()
+    ours.aoinit()
+    ratio = ours.wfss[0].photons_per_band / _soapy_photons(ours.wfss[0], ours)
+    assert np.all(np.abs(np.log(ratio)) > np.log(1.5)), ratio
+
+
+def test_a_soapy_zero_point_beside_our_photometry_is_refused():
+    s = small_sim(**{"WFS.0.photometry_model": "equal", "WFS.0.photometric_zp": 3e9})
+    with pytest.raises(sp.SoapyPluginError, match=r"WFS\[0\]\.photometric_zp"):
+        s.aoinit()
+
+
+def test_soapy_band_width_feeds_our_photometry_and_a_contradiction_is_refused():
+    def photons(**edit):
+        model = {"WFS.0.photometry_model": "stellar", "WFS.0.bandwidths_nm": None}
+        s = small_sim(**{**model, **edit})
+        s.aoinit()
+        return s.wfss[0].photons_per_band
+
+    wide = photons(**{"WFS.0.wvlBandWidth": 200.0})
+    narrow = photons(**{"WFS.0.wvlBandWidth": 100.0})
+    # a stellar spectrum: photons in proportion to the band width
+    np.testing.assert_allclose(wide, 2 * narrow, rtol=1e-9)
+    s = small_sim(**{"WFS.0.wvlBandWidth": 120.0, "WFS.0.bandwidths_nm": [50, 170]})
+    with pytest.raises(sp.SoapyPluginError, match=r"WFS\[0\]\.wvlBandWidth"):
+        s.aoinit()
+
+
+def test_photons_follow_a_gsmag_changed_during_a_run():
+    s = small_sim(**{"WFS.0.photometry_model": "soapy", "DM.0.nxActuators": 3})
+    s.aoinit()
+    wfs = s.wfss[0]
+    before = wfs.photons_per_band.copy()
+    s.config.wfss[0].GSMag += 2.5
+    wfs.frame(None)
+    np.testing.assert_allclose(wfs.photons_per_band, before / 10, rtol=1e-12)

@@ -156,7 +156,7 @@ def _warn_on_saved_matrix(sim) -> None:
     def make_imat(forceNew=False, *args, **kwargs):
         name = sim.config.sim.simName
         if not forceNew and name is not None and os.path.exists(os.path.join(name, "iMat.fits")):
-            logging.getLogger(__name__).warning(
+            logging.getLogger("soapy_pwfs.soapy_plugin").warning(
                 "makeIMat() without forceNew=True loads %s (Soapy reuses any saved "
                 "matrix of the right size, even one made for another sensor or "
                 "another soapy_pwfs setting); pass forceNew=True after changing the WFS",

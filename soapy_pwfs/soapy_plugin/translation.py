@@ -152,7 +152,7 @@ def configuration(
     flag = str(wfs_config.fftwFlag).upper()
     points = settings["nb_modulation"]
     data: dict[str, Any] = {
-        "name": str(sim.simName or "soapy"),
+        "name": "soapy",  # a label only: Soapy keeps its own simName folder
         "seed": int(settings["noise_seed"]),
         "telescope": {
             "diameter_m": float(tel.telDiam),

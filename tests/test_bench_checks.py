@@ -129,3 +129,67 @@ def test_the_modal_gain_update_case_reports_its_share_of_the_frames_it_covers():
     )
     summary = bench.summarise([case])["modal_gain_update"]
     assert summary[0]["modes"] == 40 and summary[0]["window_frames"] == 128
+
+
+# --- the honest floor: the fastest implementation, measured again when it cannot be right
+
+
+def _timer(script: dict[str, list[list[float]]]):
+    """``time_ms(func, repeats)`` returning each implementation's next scripted repeats."""
+    calls = {name: iter(runs) for name, runs in script.items()}
+
+    def time_ms(func, repeats):
+        return next(calls[func.__name__])
+
+    return time_ms
+
+
+def _impls(*names):
+    out = {}
+    for name in names:
+
+        def func():
+            pass
+
+        func.__name__ = name
+        out[name] = func
+    return out
+
+
+def test_the_floor_is_the_fastest_implementation_and_names_it():
+    impls = _impls("batched", "workers", "numpy")
+    script = {"batched": [[10.0, 11.0]], "workers": [[4.0, 5.0]], "numpy": [[30.0]]}
+    out = bench.honest_floor(impls, 2, n_transforms=40, time_ms=_timer(script))
+    assert out["implementation"] == "workers" and out["floor_ms"] == 4.0
+    assert out["attempts"] == 1 and out["unreliable"] is None
+    assert out["per_implementation_ms"] == {"batched": 10.0, "numpy": 30.0, "workers": 4.0}
+
+
+def test_a_floor_slower_than_the_cases_own_transforms_is_measured_again():
+    """The Intel VM's case: 2 ms per transform in the floor, 0.1 ms in the frame's own."""
+    impls = _impls("batched")
+    script = {"batched": [[80.0], [4.0]]}  # 40 transforms: 2 ms each, then 0.1 ms each
+    own = iter([4.0, 4.0])  # the case's own FFTs: 40 transforms' worth in 4 ms
+    out = bench.honest_floor(
+        impls,
+        1,
+        n_transforms=40,
+        own_ms=lambda: next(own),
+        own_transforms=40,
+        time_ms=_timer(script),
+    )
+    assert out["attempts"] == 2 and out["floor_ms"] == 4.0 and out["unreliable"] is None
+
+
+def test_a_floor_that_stays_too_slow_is_reported_unreliable():
+    impls = _impls("batched")
+    script = {"batched": [[80.0]] * bench.MAX_ATTEMPTS}
+    out = bench.honest_floor(
+        impls, 1, n_transforms=40, own_ms=lambda: 4.0, own_transforms=40, time_ms=_timer(script)
+    )
+    assert out["attempts"] == bench.MAX_ATTEMPTS
+    assert "more than 1.5 x the case's own" in out["unreliable"]
+    # within the margin it stands: a floor may cost a little more than a leaner stage
+    assert bench.floor_problem(5.9, 40, 4.0, 40) is None
+    assert bench.floor_problem(6.1, 40, 4.0, 40) is not None
+    assert bench.floor_problem(80.0, 40, None, None) is None  # no own stage to compare

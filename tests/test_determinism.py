@@ -14,6 +14,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from soapy_pwfs.config import config_from_dict
 from soapy_pwfs.loop import Simulation
 from tests.helpers import small
@@ -23,6 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 #: A closed loop on the small configuration, its telemetry hashed (one line out).
 _RUN = """
 import hashlib, sys
+import numpy as np
+
 from soapy_pwfs.config import config_from_dict
 from soapy_pwfs.loop import Simulation
 from tests.helpers import small
@@ -75,3 +79,21 @@ def test_other_fft_algorithms_move_the_strehl_only_within_the_stated_tolerance()
         strehl[planner] = result.summary(config.loop.burn_in_frames)["long_exposure_strehl"]
     assert 0.85 < strehl["estimate"] < 0.95  # the loop closes (physics, not just equal)
     assert abs(strehl["measure"] - strehl["estimate"]) < SMALL_STREHL_TOLERANCE, strehl
+
+
+def test_the_kl_basis_is_the_same_made_fresh_read_back_or_uncached(tmp_path):
+    """The basis is stored in float32; a run must not depend on whether it was just made
+    (it used to keep float64 then), read from the cache, or never cached."""
+    from soapy_pwfs.assembly.build import build_dm
+    from soapy_pwfs.cache import DiskCache
+    from soapy_pwfs.config import config_from_dict
+    from soapy_pwfs.optics.geometry import circular_pupil
+    from tests.helpers import small
+
+    config = config_from_dict(small(dm={"n_modes": 30}))
+    pupil = circular_pupil(32, config.telescope.central_obstruction)
+    fresh = build_dm(config, pupil, DiskCache(tmp_path, True)).modes
+    read_back = build_dm(config, pupil, DiskCache(tmp_path, True)).modes
+    uncached = build_dm(config, pupil, DiskCache(tmp_path / "off", False)).modes
+    np.testing.assert_array_equal(fresh, read_back)
+    np.testing.assert_array_equal(fresh, uncached)

@@ -233,10 +233,13 @@ def build_dm(config: SimulationConfig, pupil: np.ndarray, cache: DiskCache) -> M
     cached = cache.load("kl", kl_key, shapes={"modes": (config.dm.n_modes, n_phase, n_phase)})
     if cached is None:
         modes = make_kl_modes(config.dm.n_modes, pupil, config.telescope.central_obstruction)
-        cache.save("kl", kl_key, inputs=kl_inputs, modes=modes.astype(np.float32))
+        # stored as float32, and used as stored whether it was just made or read back:
+        # a run's result must not depend on the cache state (or numerics.cache)
+        modes = modes.astype(np.float32)
+        cache.save("kl", kl_key, inputs=kl_inputs, modes=modes)
     else:
-        modes = cached["modes"].astype(float)
-    return ModalDM(modes, pupil)
+        modes = cached["modes"]
+    return ModalDM(modes.astype(float), pupil)
 
 
 def calibrate(

@@ -18,6 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+#: Tolerances of the verdicts, printed beside each one.
+PLATEAU_LOSS = 0.03  # Strehl lost by mag 11 that still reads "flat"
+DROP = 0.05  # Strehl lost at the faintest magnitude that reads "falls"
+BAND_CHOICE_MAG = (0.2, 1.0)  # magnitudes of "~0.5 mag"
+COMBINING_MAG = (0.5, 1.5)  # magnitudes of "~1 mag"
+EQUAL_PHOTONS = 0.03  # Strehl below the best band that still reads "at the level of"
+BOTH_ENDS = 0.005  # Strehl below the best band that still reads "better" (atmosphere spread)
+OG_TOLERANCE = 0.15  # |fitted optical gain - the paper's|
+
 
 def _table(root: Path, figure: str, profile: str) -> list[dict]:
     """A figure's table, without the points of a campaign in progress that do not have
@@ -100,7 +109,7 @@ def _equal_photons(fig5: list[dict]) -> tuple[list[str], bool]:
     for x in at:
         best = max(np.interp(x, x5, s5), np.interp(x, x17, s17))
         comb = float(np.interp(x, xc, sc))
-        ok &= bool(comb >= best - 0.03)
+        ok &= bool(comb >= best - EQUAL_PHOTONS)
         parts.append(f"{10**x:.3g}: combined {comb:.3f} vs best single {best:.3f}")
     return parts, ok
 
@@ -152,7 +161,11 @@ def claims(root: Path, profile: str, level: float) -> list[tuple[str, str, str, 
             if len(bright_mags) > 1:
                 b = bright_mags[-1]
                 loss = max(a17[lo] - a17[b], a5[lo] - a5[b])
-                verdict = "agrees" if loss < 0.03 else f"differs: {loss:.2f} lost by mag {b:g}"
+                verdict = (
+                    f"agrees (loss {loss:.3f} < {PLATEAU_LOSS:g})"
+                    if loss < PLATEAU_LOSS
+                    else f"differs: {loss:.2f} lost by mag {b:g} (tolerance {PLATEAU_LOSS:g})"
+                )
             else:
                 verdict = (
                     f"not resolved by this profile (no magnitude in ({lo:g}, 11]); the 500 nm "
@@ -171,18 +184,25 @@ def claims(root: Path, profile: str, level: float) -> list[tuple[str, str, str, 
                     "drop beyond magnitude ~11",
                     "Strehl falls above mag 11 as WFS noise dominates",
                     f"mag {hi:g}: 1700 {a17[hi]:.3f}, 500 {a5[hi]:.3f}",
-                    "agrees" if a17[hi] < a17[lo] - 0.05 and a5[hi] < a5[lo] - 0.05 else "differs",
+                    ("agrees" if a17[hi] < a17[lo] - DROP and a5[hi] < a5[lo] - DROP else "differs")
+                    + f" (both fall by > {DROP:g})",
                 )
             )
             bright = "1700" if a17[lo] > a5[lo] else "500"
             faint = "500" if a5[hi] > a17[hi] else "1700"
             cross = [m for m in mags if a5[m] > a17[m]]
+
+            def best_first(m: float, name: str) -> str:
+                # the band named best first, then the other
+                pair = (a17[m], a5[m]) if name == "1700" else (a5[m], a17[m])
+                return f"{pair[0]:.3f} vs {pair[1]:.3f}"
+
             out.append(
                 (
                     "1700 nm best bright, 500 nm best faint",
                     "1700 better at high flux, 500 lets the PWFS go fainter",
-                    f"mag {lo:g}: {bright} best ({a17[lo]:.3f} vs {a5[lo]:.3f}); mag {hi:g}: "
-                    f"{faint} best ({a17[hi]:.3f} vs {a5[hi]:.3f}); 500 ahead from mag "
+                    f"mag {lo:g}: {bright} best ({best_first(lo, bright)}); mag {hi:g}: "
+                    f"{faint} best ({best_first(hi, faint)}); 500 ahead from mag "
                     f"{cross[0] if cross else '-'}",
                     "agrees" if (bright, faint) == ("1700", "500") else "differs",
                 )
@@ -194,7 +214,12 @@ def claims(root: Path, profile: str, level: float) -> list[tuple[str, str, str, 
                     "~0.5 mag from band choice",
                     "~0.5 mag (500 instead of 1700 at faint magnitudes)",
                     f"at Strehl {ref:.3f} ({level:g} x the best bright Strehl): {text}",
-                    "-" if gain is None else ("agrees" if 0.2 <= gain <= 1.0 else "differs"),
+                    "-"
+                    if gain is None
+                    else (
+                        "agrees" if BAND_CHOICE_MAG[0] <= gain <= BAND_CHOICE_MAG[1] else "differs"
+                    )
+                    + f" ({BAND_CHOICE_MAG[0]:g}-{BAND_CHOICE_MAG[1]:g} mag)",
                 )
             )
             wm = sorted(set(w5) & set(w17) & set(mags))
@@ -231,11 +256,34 @@ def claims(root: Path, profile: str, level: float) -> list[tuple[str, str, str, 
                     f"at Strehl {ref:.3f}: combined vs 500: {t5}; vs 1700: {t17}; mag {hi:g}: "
                     f"combined {ac[hi]:.3f}, 1700 {_at(m17, s17)[hi]:.3f}, "
                     f"500 {_at(m5, s5)[hi]:.3f}",
-                    "agrees"
-                    if g5 is not None and 0.5 <= g5 <= 1.5
-                    else "at least as much (lower bound)"
-                    if g5 is None and "still above" in t5
-                    else "differs",
+                    (
+                        "agrees"
+                        if g5 is not None and COMBINING_MAG[0] <= g5 <= COMBINING_MAG[1]
+                        else "at least as much (lower bound)"
+                        if g5 is None and "still above" in t5
+                        else "differs"
+                    )
+                    + f" ({COMBINING_MAG[0]:g}-{COMBINING_MAG[1]:g} mag over 500 nm)",
+                )
+            )
+            both = sorted(set(ac) & set(a5) & set(a17))
+            lo_b, hi_b = both[0], both[-1]
+            margins = {m: ac[m] - max(a5[m], a17[m]) for m in (lo_b, hi_b)}
+            out.append(
+                (
+                    "combined better in both low and high flux",
+                    "the conclusion: better performance in both low and high flux",
+                    f"mag {lo_b:g}: combined {ac[lo_b]:.3f} vs best band "
+                    f"{max(a5[lo_b], a17[lo_b]):.3f} ({margins[lo_b]:+.3f}); mag {hi_b:g}: "
+                    f"{ac[hi_b]:.3f} vs {max(a5[hi_b], a17[hi_b]):.3f} ({margins[hi_b]:+.3f})",
+                    (
+                        "agrees"
+                        if min(margins.values()) >= -BOTH_ENDS
+                        else "bright end differs"
+                        if margins[lo_b] < -BOTH_ENDS and margins[hi_b] >= -BOTH_ENDS
+                        else "differs"
+                    )
+                    + f" (combined >= best band - {BOTH_ENDS:g} at both ends)",
                 )
             )
     if fig5:
@@ -246,7 +294,7 @@ def claims(root: Path, profile: str, level: float) -> list[tuple[str, str, str, 
                     "combined at the level of the best band, equal photons",
                     '"at the level of the best of PWFS500 and PWFS1700"',
                     "; ".join(parts),
-                    "agrees" if ok else "differs",
+                    ("agrees" if ok else "differs") + f" (within {EQUAL_PHOTONS:g} of the best)",
                 )
             )
     if fig6:
@@ -264,15 +312,15 @@ def claims(root: Path, profile: str, level: float) -> list[tuple[str, str, str, 
                     f"fit {fa:.2f} / {fb:.2f}; feedback-free "
                     f"{float(a['gain_feedback_free']):.2f} / {float(b['gain_feedback_free']):.2f}"
                 )
-                close = (
-                    abs(fa - paper[(500.0, mode)]) < 0.15 and abs(fb - paper[(1700.0, mode)]) < 0.15
-                )
+                worst = max(abs(fa - paper[(500.0, mode)]), abs(fb - paper[(1700.0, mode)]))
+                close = worst <= OG_TOLERANCE
                 out.append(
                     (
                         f"optical gains KL {mode} (500 / 1700)",
                         f"{paper[(500.0, mode)]:.2f} / {paper[(1700.0, mode)]:.2f}",
                         ours,
-                        "agrees (fit within 0.15)" if close else "differs",
+                        ("agrees" if close else "differs")
+                        + f" (fit within {worst:.2f} of the paper, tolerance {OG_TOLERANCE:g})",
                     )
                 )
     return out

@@ -29,7 +29,7 @@ import sys
 import time
 from pathlib import Path
 
-from soapy_pwfs import preflight
+from soapy_pwfs import preflight, stop_requests
 from soapy_pwfs.errors import ConfigError, OutputError, ParameterError
 
 EXIT_OK = 0
@@ -38,9 +38,6 @@ EXIT_USAGE = 2
 EXIT_OUTPUT = 3
 EXIT_SIGINT = 130
 EXIT_SIGTERM = 143
-
-#: The signal that stopped this process (SIGINT or SIGTERM), set by the handler.
-_stop_signal: list[int] = []
 
 
 class _PipeSafe:
@@ -109,6 +106,7 @@ class Progress:
         self._last_decile = -1
 
     def __call__(self, done: int, total: int, extra: str = "") -> None:
+        stop_requests.honour()  # a safe point: set-up steps report here too
         now = time.perf_counter()
         frac = done / max(total, 1)
         elapsed = now - self.start
@@ -212,7 +210,7 @@ def cmd_info(args) -> int:
 def _interrupted_status() -> int:
     import signal
 
-    return EXIT_SIGTERM if signal.SIGTERM in _stop_signal else EXIT_SIGINT
+    return EXIT_SIGTERM if signal.SIGTERM in stop_requests.noted() else EXIT_SIGINT
 
 
 def _fmt(value, spec: str) -> str:
@@ -316,7 +314,7 @@ def _signals_deferred():
 
     def defer(signum, frame):  # no print here: it could re-enter a write to stderr
         caught.append(signum)
-        _stop_signal.append(signum)
+        stop_requests.note(signum)
 
     previous = {sig: signal.signal(sig, defer) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -863,10 +861,10 @@ def main(argv: list[str] | None = None) -> int:
     debug = "--debug" in argv or os.environ.get("SOAPY_PWFS_DEBUG", "") not in ("", "0")
 
     def _stop(signum, frame):  # a batch system's SIGTERM stops like Ctrl-C
-        _stop_signal.append(signum)
+        stop_requests.note(signum)  # honoured by the loop if a callback drops the raise
         raise KeyboardInterrupt
 
-    _stop_signal.clear()
+    stop_requests.clear()
     streams = sys.stdout, sys.stderr
     sys.stdout, sys.stderr = _PipeSafe(sys.stdout), _PipeSafe(sys.stderr)
     previous = {}

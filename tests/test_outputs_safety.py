@@ -90,11 +90,34 @@ def test_a_second_writer_of_one_out_is_refused_naming_the_first(tmp_path, capsys
         err = capsys.readouterr().err.strip().splitlines()
     finally:
         first.send_signal(signal.SIGTERM)
-        first.wait(timeout=120)
+        first.wait(timeout=300)  # a loaded CI machine; the loop stops within a frame
     assert status == 2
     assert len(err) == 1 and "--out" in err[0] and f"pid {first.pid}" in err[0], err
     assert first.returncode == 143  # stopped like Ctrl-C, not failed
     assert not (tmp_path / ".run.lock").exists()  # released on the way out
+
+
+def test_a_sigterm_whose_raise_a_callback_dropped_still_stops_the_loop(
+    tmp_path, monkeypatch, capsys
+):
+    # Python drops an exception raised in a ctypes callback (numba's compiler cache
+    # calls llvmlite that way): the run then went on for its whole length (CI, 2026-12)
+    from soapy_pwfs import stop_requests
+    from soapy_pwfs.loop.reconstruction import Reconstruction
+
+    estimate = Reconstruction.estimate
+
+    def signal_dropped_in_a_callback(self, slopes, commands):
+        if not stop_requests.pending():
+            stop_requests.note(signal.SIGTERM)  # the handler ran; its raise was lost
+        return estimate(self, slopes, commands)
+
+    monkeypatch.setattr(Reconstruction, "estimate", signal_dropped_in_a_callback)
+    out = tmp_path / "run"
+    status = cli.main(["run", _config(tmp_path, frames=200), "--out", str(out), "--no-figures"])
+    assert status == 143
+    assert "interrupted after 1 frames" in capsys.readouterr().err
+    assert json.loads((out / "summary.json").read_text())["frames"] == 1
 
 
 def test_a_second_sweep_into_one_folder_is_refused_naming_the_first(tmp_path, capsys):

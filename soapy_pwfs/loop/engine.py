@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from soapy_pwfs import stop_requests
 from soapy_pwfs.assembly.build import Components
 from soapy_pwfs.control.integrator import Integrator
 from soapy_pwfs.loop.gain_control import ModalGainControl
@@ -92,6 +93,7 @@ def run_loop(
         mirror = c.dm.opd_nm(integrator.commands)
         turbulence = source.atmosphere.opd_nm()
         for k in range(n_frames):
+            stop_requests.honour()  # a stop whose KeyboardInterrupt a callback dropped
             for s in range(n_sub):
                 j = k * n_sub + s
                 last = j + 1 == total

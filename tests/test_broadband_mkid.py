@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from soapy_pwfs.config.loader import load_config
+from soapy_pwfs.detectors.band_confusion import band_confusion_matrix
 from soapy_pwfs.detectors.energy import (
     SpectralChannels,
     band_confusion,
@@ -17,7 +18,7 @@ from soapy_pwfs.detectors.energy import (
     channel_confusion_matrix,
     resolving_power_at,
 )
-from soapy_pwfs.detectors.mkid import MKIDDetector, band_confusion_matrix
+from soapy_pwfs.detectors.mkid import MKIDDetector
 from tests.helpers import spectral_channels_for
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from soapy_pwfs.detectors.mkid import MKIDDetector, PhotonStream
+from soapy_pwfs.detectors.mkid import MKIDDetector
+from soapy_pwfs.detectors.photon_stream import PhotonStream
 from soapy_pwfs.optics import PolychromaticPyramid, make_geometry
 from soapy_pwfs.optics.submodulation import SubModulatedPyramid, modulation_slices
 from soapy_pwfs.photometry import photons_per_frame

@@ -22,7 +22,8 @@ from soapy_pwfs.control.modal_gains import ModalGainOptimizer
 from soapy_pwfs.control.og_estimator import BandOpticalGainEstimator
 from soapy_pwfs.control.reconstructor import svd_control_matrix
 from soapy_pwfs.detectors.ccd import CCDDetector
-from soapy_pwfs.detectors.mkid import MKIDDetector, PhotonStream
+from soapy_pwfs.detectors.mkid import MKIDDetector
+from soapy_pwfs.detectors.photon_stream import PhotonStream
 from soapy_pwfs.families import DETECTORS
 from soapy_pwfs.families.pyramid import pyramid_sensor
 from soapy_pwfs.families.reconstructors import SVDReconstructor

@@ -8,16 +8,11 @@ import time
 import numpy as np
 import pytest
 
-from soapy_pwfs.detectors.mkid import (
-    HC_EV_NM,
-    MKIDDetector,
-    _non_paralyzable_keep,
-    band_confusion_matrix,
-    dead_time_loss,
-    default_band_edges,
-    frame_from_photon_list,
-    resolving_power_at,
-)
+from soapy_pwfs.detectors.band_confusion import band_confusion_matrix, default_band_edges
+from soapy_pwfs.detectors.dead_time import dead_time_loss
+from soapy_pwfs.detectors.energy import HC_EV_NM, resolving_power_at
+from soapy_pwfs.detectors.mkid import MKIDDetector
+from soapy_pwfs.detectors.photon_list import frame_from_photon_list, non_paralyzable_keep
 
 BANDS = [800.0, 1000.0, 1200.0, 1400.0]
 
@@ -265,7 +260,7 @@ def test_dead_time_keep_matches_sequential_reference():
     tau, span = 1.0, 20.0
     pix = rng.integers(0, 7, size=400)
     t = rng.random(400) * span
-    keep = _non_paralyzable_keep(pix, t, tau, span)
+    keep = non_paralyzable_keep(pix, t, tau, span)
     ref = np.zeros(400, dtype=bool)
     for p in range(7):
         idx = np.flatnonzero(pix == p)

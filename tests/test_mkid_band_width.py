@@ -8,13 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from soapy_pwfs.detectors.mkid import (
-    HC_EV_NM,
-    MKIDDetector,
-    band_confusion_matrix,
-    default_band_edges,
-    resolving_power_at,
-)
+from soapy_pwfs.detectors.band_confusion import band_confusion_matrix, default_band_edges
+from soapy_pwfs.detectors.energy import HC_EV_NM, resolving_power_at
+from soapy_pwfs.detectors.mkid import MKIDDetector
 
 FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))
 # Five contiguous 300 nm bins over 350-1850 nm (conf/mkid_5band.yaml).

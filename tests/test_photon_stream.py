@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from soapy_pwfs.assembly import config_from_dict
-from soapy_pwfs.detectors.mkid import MKIDDetector, PhotonStream, dead_time_loss
+from soapy_pwfs.detectors.dead_time import dead_time_loss
+from soapy_pwfs.detectors.mkid import MKIDDetector
+from soapy_pwfs.detectors.photon_stream import PhotonStream
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.loop import Simulation
 from soapy_pwfs.optics import PolychromaticPyramid, make_geometry
@@ -124,7 +126,7 @@ def test_dead_time_on_the_list_follows_the_non_paralyzable_loss(rate_hz):
 def test_fixed_count_builder_holds_the_last_n_photons():
     shape, n, m = (2, 3), 10, 4
     builder = FixedCountBuilder(shape, 1, n, m)
-    from soapy_pwfs.detectors.mkid import PHOTON_DTYPE
+    from soapy_pwfs.detectors.photon_list import PHOTON_DTYPE
 
     rng = np.random.default_rng(0)
     events = np.zeros(40, dtype=PHOTON_DTYPE)

@@ -10,7 +10,7 @@ import numpy as np
 from soapy_pwfs.assembly import load_plan
 from soapy_pwfs.assembly.build import build_atmosphere, build_detector, build_optics, build_sensor
 from soapy_pwfs.bench.cases import shipped_path
-from soapy_pwfs.detectors.mkid import PhotonStream
+from soapy_pwfs.detectors.photon_stream import PhotonStream
 from soapy_pwfs.optics.submodulation import SubModulatedPyramid
 from soapy_pwfs.stream.builders import FixedExposureBuilder
 from soapy_pwfs.threads import single_threaded_blas

@@ -22,6 +22,8 @@ from typing import Literal
 import numpy as np
 from scipy.special import ndtr
 
+from soapy_pwfs.detectors.checks import check_positive_finite
+
 __all__ = [
     "HC_EV_NM",
     "ResolutionScaling",
@@ -46,13 +48,6 @@ _SCALING_EXPONENT: dict[str, float] = {
     "constant_R": 0.0,
     "fano": 0.5,
 }
-
-
-def _check_positive_finite(value: float, name: str, hint: str = "") -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value > 0.0):
-        raise ValueError(f"{name} must be a finite number > 0 (got {value!r}){hint}")
-    return value
 
 
 def _check_resolving_power(resolving_power: float) -> float:
@@ -103,7 +98,7 @@ def resolving_power_at(
         R at each wavelength [dimensionless], same shape as ``wavelength_nm``.
     """
     r0 = _check_resolving_power(resolving_power)
-    lam_ref = _check_positive_finite(reference_wavelength_nm, "reference_wavelength_nm")
+    lam_ref = check_positive_finite(reference_wavelength_nm, "reference_wavelength_nm")
     exponent = _check_scaling(resolution_scaling)
     lam = np.asarray(wavelength_nm, dtype=np.float64)
     if np.any(~(lam > 0.0)):

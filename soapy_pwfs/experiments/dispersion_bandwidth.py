@@ -7,7 +7,7 @@ flux. Detectors:
 
 - ``ccd``: sums every sub-band into one image, calibrated on that summed image;
 - ``mkid_R<R>``: an MKID of resolving power R (band confusion from
-  :func:`soapy_pwfs.detectors.mkid.band_confusion_matrix` between sub-bands) whose
+  :func:`soapy_pwfs.detectors.band_confusion.band_confusion_matrix` between sub-bands) whose
   energy bins hold ``K`` sub-bands each, ``K`` the divisor of ``n_sub`` closest to
   ``f R`` (bins about one resolution element wide); every bin has its own slopes,
   reference and interaction matrix (the ``combined`` scheme);

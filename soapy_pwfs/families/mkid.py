@@ -11,8 +11,14 @@ import numpy as np
 from soapy_pwfs.config.checks import band_widths_nm
 from soapy_pwfs.config.registry import DETECTORS
 from soapy_pwfs.config.schema import DetectorConfig, SimulationConfig, spec
-from soapy_pwfs.detectors.energy import SpectralChannels, band_confusion, broadband_bin_edges
-from soapy_pwfs.detectors.mkid import MKIDDetector, band_confusion_matrix, resolving_power_at
+from soapy_pwfs.detectors.band_confusion import band_confusion_matrix
+from soapy_pwfs.detectors.energy import (
+    SpectralChannels,
+    band_confusion,
+    broadband_bin_edges,
+    resolving_power_at,
+)
+from soapy_pwfs.detectors.mkid import MKIDDetector
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.families.checks import frame_time_s, require_finite
 

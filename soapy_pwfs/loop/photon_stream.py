@@ -21,7 +21,7 @@ import numpy as np
 
 from soapy_pwfs.assembly.build import Components
 from soapy_pwfs.atmosphere import Atmosphere
-from soapy_pwfs.detectors.mkid import PhotonStream
+from soapy_pwfs.detectors.photon_stream import PhotonStream
 from soapy_pwfs.loop.sources import Measurement
 from soapy_pwfs.stream.builders import make_frame_builder
 from soapy_pwfs.stream.photon_table import PhotonTableWriter

@@ -57,7 +57,7 @@ class FrameBuilder(Protocol):
     type: ClassVar[str]
 
     def push(self, events: np.ndarray) -> None:
-        """Take a time-sorted chunk of events (``mkid.PHOTON_DTYPE`` fields)."""
+        """Take a time-sorted chunk of events (``photon_list.PHOTON_DTYPE`` fields)."""
 
     def end_substep(self, index: int, t_end_s: float) -> BuiltFrame | None:
         """Sub-step ``index`` (global count) has ended at ``t_end_s``; a frame or None."""

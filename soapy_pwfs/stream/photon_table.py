@@ -91,7 +91,7 @@ class PhotonTableWriter:
         self.n_events = 0
 
     def write(self, events: np.ndarray) -> None:
-        """Append a time-sorted chunk of events (fields of ``mkid.PHOTON_DTYPE``)."""
+        """Append a time-sorted chunk of events (fields of ``photon_list.PHOTON_DTYPE``)."""
         for name, dtype in COLUMNS.items():
             self._spools[name].write(np.ascontiguousarray(events[name], dtype=dtype).tobytes())
         self.n_events += len(events)

@@ -8,15 +8,9 @@ import aotools
 import numpy as np
 import pytest
 
-from soapy_pwfs.photometry import (
-    MODELS,
-    STANDARD_BANDS,
-    SpectrumTable,
-    collecting_area_m2,
-    magnitude_for_photons,
-    photons_per_frame,
-    zero_point_photons_s_m2_um,
-)
+from soapy_pwfs.photometric_bands import STANDARD_BANDS, zero_point_photons_s_m2_um
+from soapy_pwfs.photometry import collecting_area_m2, magnitude_for_photons, photons_per_frame
+from soapy_pwfs.source_spectrum import MODELS, SpectrumTable
 
 # The paper's telescope: 8 m, 14 % central obstruction, 1 kHz loop.
 TELESCOPE = {"diameter_m": 8.0, "central_obstruction": 0.14, "frame_time_s": 1.0e-3}

@@ -7,7 +7,8 @@ import numpy as np
 from soapy_pwfs.config.checks import band_widths_nm
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError, ParameterError
-from soapy_pwfs.photometry import SpectrumTable, photons_per_frame
+from soapy_pwfs.photometry import photons_per_frame
+from soapy_pwfs.source_spectrum import SpectrumTable
 
 
 def photons_per_band(config: SimulationConfig, spectrum: SpectrumTable | None = None) -> np.ndarray:

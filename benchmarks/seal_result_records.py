@@ -20,7 +20,8 @@ import sys
 from pathlib import Path
 
 from soapy_pwfs.experiments.records import seal_folder
-from soapy_pwfs.experiments.sweep import _POINT_FILE, seal_store
+from soapy_pwfs.experiments.sweep_resume import _POINT_FILE
+from soapy_pwfs.experiments.sweep_store import seal_store
 
 
 def main(argv: list[str] | None = None) -> int:

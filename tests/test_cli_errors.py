@@ -625,7 +625,7 @@ def test_a_number_without_a_dot_is_a_number(tmp_path, capsys):
 
 def test_stray_files_in_a_sweep_folder_are_reported_not_fatal(tmp_path):
     """A note or a torn file among the points is ignored (one warning), never a traceback."""
-    from soapy_pwfs.experiments.sweep import _finished
+    from soapy_pwfs.experiments.sweep_resume import _finished
 
     points = tmp_path / "points"
     points.mkdir()

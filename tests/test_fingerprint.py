@@ -13,7 +13,7 @@ from pathlib import Path
 
 from soapy_pwfs.assembly import config_from_dict, load_config
 from soapy_pwfs.config.schema import ControlConfig, spec
-from soapy_pwfs.experiments.sweep import fingerprint
+from soapy_pwfs.experiments.sweep_point import fingerprint
 
 ROOT = Path(__file__).resolve().parents[1]
 STORE = ROOT / "results" / "paper" / "store"

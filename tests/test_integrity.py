@@ -26,7 +26,10 @@ from soapy_pwfs.experiments.paper import (
     run_paper_figure,
     sweep_variants,
 )
-from soapy_pwfs.experiments.sweep import fingerprint, run_sweep
+from soapy_pwfs.experiments.sweep import run_sweep
+from soapy_pwfs.experiments.sweep_grid import expand_grid
+from soapy_pwfs.experiments.sweep_point import _point_config, fingerprint
+from soapy_pwfs.experiments.sweep_store import seal_store
 from tests.helpers import small
 
 #: The integrity record of a row and the flag of a row written without one.
@@ -171,7 +174,7 @@ def test_seal_store_seals_old_rows_and_refuses_a_row_whose_fingerprint_lies(tmp_
     row = json.loads(liar.read_text())
     row["config"]["control"]["gain"] = 0.5  # its fingerprint no longer hashes its config
     liar.write_text(json.dumps(row, indent=1))
-    n_sealed, already, refused = sweep_module.seal_store(store)
+    n_sealed, already, refused = seal_store(store)
     assert (n_sealed, already, len(refused)) == (2, 0, 1)
     assert refused[0].startswith(liar.name)
     assert row_problem(json.loads(liar.read_text())) == UNSEALED  # left as it was
@@ -190,8 +193,8 @@ def test_every_paper_grid_value_holds_in_the_configuration_that_runs():
             base = read_config_mapping(fig.config_path)
             for key, value in fig.overrides.items():
                 apply_override(base, key, value)
-            for point in sweep_module.expand_grid({}, sweep_variants(fig), [1]):
-                resolved = config_to_dict(sweep_module._point_config(base, point, fig.frames))
+            for point in expand_grid({}, sweep_variants(fig), [1]):
+                resolved = config_to_dict(_point_config(base, point, fig.frames))
                 assert override_mismatch(resolved, point.overrides) is None, (path, point)
 
 

@@ -7,7 +7,8 @@ import functools
 
 import yaml
 
-from soapy_pwfs.experiments.sweep import expand_grid, run_sweep
+from soapy_pwfs.experiments.sweep import run_sweep
+from soapy_pwfs.experiments.sweep_grid import expand_grid
 from tests.helpers import small
 
 
@@ -381,14 +382,14 @@ def test_a_run_another_sweep_stores_meanwhile_is_taken_not_run_again(tmp_path):
 
     store.mkdir()
     calls = []
-    import soapy_pwfs.experiments.sweep as sweep
+    import soapy_pwfs.experiments.sweep_schedulers as schedulers
 
-    original = sweep.run_point
-    sweep.run_point = lambda *a, **k: calls.append(a) or original(*a, **k)
+    original = schedulers.run_point
+    schedulers.run_point = lambda *a, **k: calls.append(a) or original(*a, **k)
     try:
         rows = run_sweep(cfg, grid, seeds=1, out_dir=tmp_path / "b", store=store, progress=progress)
     finally:
-        sweep.run_point = original
+        schedulers.run_point = original
     assert "0 already done, 2 to run" in lines[0]
     assert calls == [] and len(rows) == 2
 
@@ -443,17 +444,17 @@ def _claim_file(store, stored_path, pid: int):
 
 
 def _counting_run_point(monkeypatch):
-    import soapy_pwfs.experiments.sweep as sweep
+    import soapy_pwfs.experiments.sweep_schedulers as schedulers
 
     calls = []
-    original = sweep.run_point
+    original = schedulers.run_point
 
     def counted(base, point, *args, **kwargs):
         calls.append(dict(point.labels))
         return original(base, point, *args, **kwargs)
 
-    monkeypatch.setattr(sweep, "run_point", counted)
-    monkeypatch.setattr(sweep, "CLAIM_POLL_S", 0.05)
+    monkeypatch.setattr(schedulers, "run_point", counted)
+    monkeypatch.setattr(schedulers, "CLAIM_POLL_S", 0.05)
     return calls
 
 

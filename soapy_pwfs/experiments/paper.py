@@ -47,16 +47,12 @@ from soapy_pwfs.config.loader import (
 from soapy_pwfs.control.integrator import Integrator
 from soapy_pwfs.control.reconstructor import svd_control_matrix
 from soapy_pwfs.errors import ConfigError
-from soapy_pwfs.experiments.sweep import (
-    _finished,
-    _point_config,
-    _relabel,
-    _seed_list,
-    _store_rows,
-    expand_grid,
-    fingerprint,
-    run_sweep,
-)
+from soapy_pwfs.experiments.sweep import _seed_list, run_sweep
+from soapy_pwfs.experiments.sweep_grid import expand_grid
+from soapy_pwfs.experiments.sweep_point import _point_config, fingerprint
+from soapy_pwfs.experiments.sweep_resume import _finished
+from soapy_pwfs.experiments.sweep_store import _store_rows
+from soapy_pwfs.experiments.sweep_tables import _relabel
 from soapy_pwfs.loop import Simulation
 from soapy_pwfs.threads import single_threaded_blas
 

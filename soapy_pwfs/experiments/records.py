@@ -122,3 +122,12 @@ def seal_folder(
         write_row(path, row)
         n_sealed += 1
     return n_sealed, n_already, refused
+
+
+def unsealed_note(n: int, what: str, folder: Path) -> str:
+    """The note a sweep reports for ``n`` rows without an integrity record in ``folder``."""
+    return (
+        f"sweep: note: {n} {what} in {folder} have no integrity record (written before "
+        "records existed): used as they are; python benchmarks/seal_result_records.py "
+        f"{folder} adds them"
+    )

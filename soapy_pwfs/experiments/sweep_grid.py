@@ -1,4 +1,7 @@
-"""Checks of a sweep's grid, so that every result row says what ran.
+"""A sweep's grid: its points, and the checks that every result row says what ran.
+
+:func:`expand_grid` makes the points (:class:`SweepPoint`): the product of the grid
+axes, the variants and the seeds.
 
 A row is labelled with its grid values; a label that is not what the run used makes a
 table that lies. Refused before any point runs, each with a one-line
@@ -19,9 +22,12 @@ table that lies. Refused before any point runs, each with a one-line
 
 from __future__ import annotations
 
+import hashlib
+import itertools
 import json
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from soapy_pwfs.config.loader import coerce_integer
@@ -169,3 +175,41 @@ def override_mismatch(resolved: Mapping[str, Any], overrides: Sequence[tuple[str
 
 
 _MISSING = object()
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One closed-loop run of a sweep."""
+
+    overrides: tuple[tuple[str, Any], ...]
+    labels: tuple[tuple[str, Any], ...]
+    seed: int
+
+    @property
+    def point_id(self) -> str:
+        """Stable identifier (hash of the overrides and seed)."""
+        text = json.dumps([list(self.overrides), self.seed], sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def expand_grid(
+    grid: Mapping[str, Sequence[Any]],
+    variants: Mapping[str, Mapping[str, Any]] | None,
+    seeds: Sequence[int],
+) -> list[SweepPoint]:
+    """Cartesian product of the grid axes, the variants and the seeds."""
+    axes = list(grid.items())
+    variant_items = list((variants or {}).items()) or [(None, {})]
+    points = []
+    for values in itertools.product(*[v for _, v in axes]):
+        for name, extra in variant_items:
+            overrides = dict(zip([k for k, _ in axes], values, strict=True))
+            overrides.update(extra)
+            labels = dict(zip([k for k, _ in axes], values, strict=True))
+            if name is not None:
+                labels = {"variant": name, **labels}
+            for seed in seeds:
+                points.append(
+                    SweepPoint(tuple(sorted(overrides.items())), tuple(labels.items()), int(seed))
+                )
+    return points

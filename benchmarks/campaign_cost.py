@@ -28,7 +28,8 @@ DEFINITIONS = sorted((ROOT / "conf" / "paper").glob("fig*_*.yaml"))
 
 def campaign_points(profile: str = "full"):
     """Every distinct run of the profile: fingerprint -> (kind, frames, definitions)."""
-    from soapy_pwfs.experiments.paper import load_paper_figure, paper_sweep_points
+    from soapy_pwfs.experiments.paper_definition import load_paper_figure
+    from soapy_pwfs.experiments.paper_sweep import paper_sweep_points
 
     runs: dict[str, dict] = {}
     for path in DEFINITIONS:
@@ -77,7 +78,8 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=150)
     parser.add_argument("--tally-only", action="store_true")
     args = parser.parse_args()
-    from soapy_pwfs.experiments.paper import load_paper_figure, paper_sweep_points
+    from soapy_pwfs.experiments.paper_definition import load_paper_figure
+    from soapy_pwfs.experiments.paper_sweep import paper_sweep_points
 
     runs = campaign_points()
     previous: dict = {}

@@ -398,7 +398,8 @@ def cmd_sweep(args) -> int:
 
 def cmd_paper(args) -> int:
     """Compute the paper's figures from their definitions in conf/paper/ (one or more)."""
-    from soapy_pwfs.experiments.paper import load_paper_figure, run_paper_figure
+    from soapy_pwfs.experiments.paper import run_paper_figure
+    from soapy_pwfs.experiments.paper_definition import load_paper_figure
 
     definitions = list(args.definition)
     variants = [v.strip() for v in args.variants.split(",")] if args.variants else None

@@ -20,12 +20,9 @@ import yaml
 from soapy_pwfs.config import config_from_dict
 from soapy_pwfs.config.loader import apply_override, config_to_dict, read_config_mapping
 from soapy_pwfs.experiments import sweep as sweep_module
-from soapy_pwfs.experiments.paper import (
-    load_paper_figure,
-    paper_sweep_points,
-    run_paper_figure,
-    sweep_variants,
-)
+from soapy_pwfs.experiments.paper import run_paper_figure
+from soapy_pwfs.experiments.paper_definition import load_paper_figure, sweep_variants
+from soapy_pwfs.experiments.paper_sweep import paper_sweep_points
 from soapy_pwfs.experiments.sweep import run_sweep
 from soapy_pwfs.experiments.sweep_grid import expand_grid
 from soapy_pwfs.experiments.sweep_point import _point_config, fingerprint

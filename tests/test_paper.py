@@ -11,10 +11,10 @@ import pytest
 
 from soapy_pwfs.assembly import resolve
 from soapy_pwfs.errors import ConfigError
-from soapy_pwfs.experiments.paper import (
+from soapy_pwfs.experiments.paper import run_paper_figure
+from soapy_pwfs.experiments.paper_definition import (
     _config_for,
     load_paper_figure,
-    run_paper_figure,
     sweep_variants,
 )
 
@@ -172,7 +172,7 @@ def test_a_full_profile_runs_every_curve_at_each_magnitude_before_the_next():
 def test_the_full_profiles_share_their_runs_as_the_cost_table_counts():
     """Figure 5's full runs are figure 6's, and figure 6's single bands are figure 3's
     0.08" runs, by fingerprint (the campaign's 320 distinct runs)."""
-    from soapy_pwfs.experiments.paper import paper_sweep_points
+    from soapy_pwfs.experiments.paper_sweep import paper_sweep_points
 
     runs = {
         n: paper_sweep_points(load_paper_figure(ROOT / f"conf/paper/{n}.yaml", "full"))

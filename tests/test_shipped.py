@@ -140,7 +140,7 @@ def test_the_soapy_twin_models_the_same_sensor():
 
 
 def test_copied_paper_definitions_find_the_copied_base(tmp_path):
-    from soapy_pwfs.experiments.paper import load_paper_figure
+    from soapy_pwfs.experiments.paper_definition import load_paper_figure
 
     written = shipped.copy_shipped("mkid_500_1700", tmp_path / "mine")
     assert written[0] == tmp_path / "mine" / "mkid_500_1700.yaml"

@@ -19,9 +19,11 @@ from soapy_pwfs.detectors.checks import check_non_negative_finite, check_rng
 __all__ = ["PixelDefects"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PixelDefects:
     """Which pixels of an array work, which are hot, and the false-count rates.
+
+    Compared by identity (the maps are arrays).
 
     Attributes
     ----------

@@ -17,6 +17,7 @@ from soapy_pwfs.experiments.sweep_point import fingerprint
 
 ROOT = Path(__file__).resolve().parents[1]
 STORE = ROOT / "results" / "paper" / "store"
+TUNED_STORE = ROOT / "results" / "paper_tuned" / "store"
 
 
 def _stored_runs() -> list[dict]:
@@ -45,6 +46,17 @@ def test_every_stored_run_keeps_its_fingerprint():
         if fingerprint(config_from_dict(r["config"])) != r["fingerprint"]
     ]
     assert not stale, f"{len(stale)} stored runs no longer match their configuration"
+
+
+def test_every_tuned_run_keeps_its_fingerprint_and_ran_with_optimized_gains():
+    # the campaign at tuned control (issue 19) shares the paper's figures, not its store
+    rows = [json.loads(p.read_text()) for p in sorted(TUNED_STORE.glob("*.json"))]
+    assert rows, "results/paper_tuned/store is empty"
+    for row in rows:
+        config = config_from_dict(row["config"])
+        assert config.control.modal_gains == "optimized", row["fingerprint"]
+        assert fingerprint(config) == row["fingerprint"], row["fingerprint"]
+        assert row["frames"] == 1200 and config.loop.burn_in_frames == 200
 
 
 def test_a_new_key_at_its_default_leaves_stored_runs_valid():

@@ -26,6 +26,7 @@ COMBINING_MAG = (0.5, 1.5)  # magnitudes of "~1 mag"
 EQUAL_PHOTONS = 0.03  # Strehl below the best band that still reads "at the level of"
 BOTH_ENDS = 0.005  # Strehl below the best band that still reads "better" (atmosphere spread)
 OG_TOLERANCE = 0.15  # |fitted optical gain - the paper's|
+FIG6_SINGLE_BANDS = {"single-500": "500nm 0.08as", "single-1700": "1700nm 0.08as"}
 
 
 def _table(root: Path, figure: str, profile: str) -> list[dict]:
@@ -144,6 +145,15 @@ def claims(root: Path, profile: str, level: float) -> list[tuple[str, str, str, 
     fig4 = _table(root, "fig4_optical_gains", profile)
     fig5 = _table(root, "fig5_strehl_vs_photons", profile)
     fig6 = _table(root, "fig6_strehl_vs_magnitude_schemes", profile)
+    if not fig3 and fig6:
+        # a root holding figure 6 alone (results/paper_tuned): its own single-band
+        # curves are the 0.08" bands of figure 3 (the same configurations); the
+        # modulation row then has no 0.16" curves and is left out
+        fig3 = [
+            {**r, "curve": FIG6_SINGLE_BANDS[r["curve"]]}
+            for r in fig6
+            if r["curve"] in FIG6_SINGLE_BANDS
+        ]
     if fig3:
         m5, s5 = _curve(fig3, "500nm 0.08as")
         m17, s17 = _curve(fig3, "1700nm 0.08as")

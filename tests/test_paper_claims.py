@@ -63,3 +63,25 @@ def test_equal_photons_interpolates_between_differently_sampled_curves():
         dict(r, strehl_mean=r["strehl_mean"] - 0.1) if r["curve"] == "combined" else r for r in rows
     ]
     assert claims._equal_photons(worse)[1] is False
+
+
+def test_a_root_with_figure_6_alone_reads_the_bands_from_its_single_band_curves(tmp_path):
+    # results/paper_tuned holds figure 6 only: its single-500 / single-1700 curves are
+    # the bands (1700 ahead bright, 500 ahead faint here, crossing at 12)
+    table = tmp_path / "fig6_strehl_vs_magnitude_schemes" / "full" / "table.csv"
+    table.parent.mkdir(parents=True)
+    lines = ["curve,x,n_seeds,strehl_mean"]
+    for m in MAGS:
+        lines += [
+            f"single-500,{m},4,{strehl(m - 1.0) - 0.02}",
+            f"single-1700,{m},4,{strehl(m)}",
+            f"combined,{m},4,{strehl(m - 2.0)}",
+        ]
+    table.write_text("\n".join(lines) + "\n")
+    rows = {
+        name: (ours, verdict) for name, _, ours, verdict in claims.claims(tmp_path, "full", 0.9)
+    }
+    ours, verdict = rows["1700 nm best bright, 500 nm best faint"]
+    assert verdict == "agrees" and "mag 8: 1700 best" in ours and "mag 15: 500 best" in ours
+    assert "combined better in both low and high flux" in rows
+    assert not any("modulation" in name for name in rows)  # no 0.16" curves in figure 6

@@ -914,6 +914,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        stop_requests.clear()  # a later loop in this process (tests, notebooks) must run
         for stream in (sys.stdout, sys.stderr):  # a reader gone now must not fail the exit
             stream.flush()
         sys.stdout, sys.stderr = streams

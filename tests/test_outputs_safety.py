@@ -118,6 +118,7 @@ def test_a_sigterm_whose_raise_a_callback_dropped_still_stops_the_loop(
     assert status == 143
     assert "interrupted after 1 frames" in capsys.readouterr().err
     assert json.loads((out / "summary.json").read_text())["frames"] == 1
+    assert not stop_requests.pending()  # the next loop of this process runs
 
 
 def test_a_second_sweep_into_one_folder_is_refused_naming_the_first(tmp_path, capsys):

@@ -374,6 +374,15 @@ def main() -> int:
     parser.add_argument("--level", type=float, default=0.9)
     parser.add_argument("--figure", type=Path, help="also write the all-schemes PNG here")
     args = parser.parse_args()
+    tables = sorted(args.root.glob(f"*/{args.profile}/table.csv"))
+    if not tables:
+        print(
+            f"paper_claims: no figure table under {args.root} for profile {args.profile!r} "
+            f"(expected {args.root}/<figure>/{args.profile}/table.csv: run `soapy_pwfs paper "
+            "... --tables-only --out` into it, or pass the right root and --profile)",
+            file=sys.stderr,
+        )
+        return 2
     rows = claims(args.root, args.profile, args.level)
     if args.figure:
         composite_figure(args.root, args.profile, args.figure)

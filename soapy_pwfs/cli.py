@@ -529,6 +529,11 @@ def cmd_soapy(args) -> int:
 
 def cmd_dispersion(args) -> int:
     """Chromatic pupil offset versus wavelength of prism designs (table + figure)."""
+    from soapy_pwfs.analysis.bin_registration_study import (
+        compute_bin_registration,
+        format_bin_registration,
+        write_bin_registration,
+    )
     from soapy_pwfs.analysis.dispersion_study import (
         compute_study,
         format_summary,
@@ -538,8 +543,10 @@ def cmd_dispersion(args) -> int:
 
     study = load_study(args.config)
     result = compute_study(study)
+    bins = compute_bin_registration(study)
     paths = write_study(study, result, Path(args.out))
-    for line in format_summary(result, study.limit_px):
+    paths += write_bin_registration(study, bins, Path(args.out))
+    for line in format_summary(result, study.limit_px) + format_bin_registration(study, bins):
         print(line)
     for path in paths:
         print(f"wrote {path}")

@@ -36,3 +36,14 @@ designs:
     pixel_pitch_um: 24
     relay_focal_length_mm: 100
     note: "uncorrected single-glass pyramid at the LBT-like sampling"
+# Energy bins of an MKID behind each design: the smallest R that keeps 95 % of every
+# bin's photons within limit_px of the bin's registration (docs/broadband.md, section 9)
+bins:
+  lower_nm: 450
+  upper_nm: 1800
+  bin_counts: [2, 3, 5, 8, 12]
+  resolving_powers: [5, 10, 20, 30, 50, .inf]   # columns of the table, R at the reference
+  reference_wavelength_nm: 1000
+  resolution_scaling: constant_energy_width    # R = R0 * 1000 nm / lambda
+  coverage: 0.95
+  spectrum: stellar

@@ -11,7 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +46,44 @@ class PrismDesignConfig:
 
 
 @dataclass(frozen=True)
+class BinRegistrationConfig:
+    """The energy resolution needed to register each energy bin's pupils (issue 20)."""
+
+    lower_nm: float = spec(450.0, "Shortest sensed wavelength (the filter's edge).", "nm", gt=0)
+    upper_nm: float = spec(1800.0, "Longest sensed wavelength.", "nm", gt=0)
+    bin_counts: tuple[int, ...] = spec(
+        (2, 3, 5, 8, 12), "Numbers of contiguous energy bins across the range.", "", ge=1, le=200
+    )
+    resolving_powers: tuple[float, ...] = spec(
+        (5.0, 10.0, 20.0, 30.0, 50.0, math.inf),
+        "Resolving powers (at reference_wavelength_nm) of the table's spread columns.",
+        "",
+        gt=0,
+    )
+    reference_wavelength_nm: float = spec(
+        1000.0,
+        "Where the resolving power is quoted (as detector.reference_wavelength_nm).",
+        "nm",
+        gt=0,
+    )
+    resolution_scaling: str = spec(
+        "constant_energy_width",
+        "R against wavelength, as detector.resolution_scaling.",
+        "",
+        choices=("constant_energy_width", "constant_R", "fano"),
+    )
+    coverage: float = spec(
+        0.95, "Share of a bin's photons that must land within limit_px.", "", gt=0, lt=1
+    )
+    spectrum: str = spec(
+        "stellar", "Photon spectrum across the range.", "", choices=("stellar", "equal")
+    )
+    centre_wavelength_nm: float = spec(
+        1000.0, "Where the offsets are zero (any value: each bin registers its own).", "nm", gt=0
+    )
+
+
+@dataclass(frozen=True)
 class DispersionStudyConfig:
     """Designs, central wavelengths and the wavelength grid of the study."""
 
@@ -57,6 +95,10 @@ class DispersionStudyConfig:
     wavelength_max_nm: float = spec(2200.0, "Longest wavelength of the grid.", "nm", gt=0)
     wavelength_step_nm: float = spec(2.0, "Grid step.", "nm", gt=0)
     limit_px: float = spec(0.1, "Pupil offset limit (the paper: +-0.1 px).", "px", gt=0)
+    bins: BinRegistrationConfig = field(
+        default_factory=BinRegistrationConfig,
+        metadata={"doc": "Energy bins of an MKID behind each design: the R needed.", "unit": ""},
+    )
 
 
 def load_study(path: str | Path) -> DispersionStudyConfig:
@@ -82,6 +124,8 @@ def load_study(path: str | Path) -> DispersionStudyConfig:
             raise ConfigError(
                 "centre_wavelengths_nm", f"{c:g} nm is outside the wavelength grid; widen it"
             )
+    if study.bins.upper_nm <= study.bins.lower_nm:
+        raise ConfigError("bins.upper_nm", "must be larger than bins.lower_nm")
     names = [d.name for d in study.designs]
     if len(set(names)) != len(names):
         raise ConfigError("designs", f"design names must be unique (got {names})")
@@ -163,6 +207,8 @@ def compute_study(study: DispersionStudyConfig) -> dict[str, Any]:
 
 def write_study(study: DispersionStudyConfig, result: dict[str, Any], out: Path) -> list[Path]:
     """Write the offset table (CSV), the usable bands (CSV + JSON) and the figure (PNG)."""
+    from soapy_pwfs.outputs import json_safe
+
     out.mkdir(parents=True, exist_ok=True)
     lam = result["wavelengths_nm"]
     table = out / "dispersion_offsets.csv"
@@ -183,7 +229,7 @@ def write_study(study: DispersionStudyConfig, result: dict[str, Any], out: Path)
     summary.write_text(
         json.dumps(
             {
-                "study": asdict(study),
+                "study": json_safe(asdict(study)),
                 "model": "thin prism, paraxial, achromatic relay, telecentric beam; "
                 "offset along x (and y) of each pupil image, detector px",
                 "usable_bands": result["summary"],

@@ -27,6 +27,7 @@ import hashlib
 import io
 import json
 import logging
+import math
 import os
 import re
 import shutil
@@ -388,6 +389,12 @@ class DiskCache:
         """File that holds ``kind`` for ``key``."""
         return self.root / f"{kind}_{key}.npz"
 
+    def remove(self, kind: str, key: str) -> None:
+        """Remove an entry if it is there (the parts of a matrix stored whole)."""
+        if self.enabled:
+            with contextlib.suppress(FileNotFoundError):
+                self.path(kind, key).unlink()
+
     def load(
         self,
         kind: str,
@@ -527,3 +534,19 @@ class WisdomFile:
 
     def __repr__(self) -> str:
         return f"WisdomFile({str(self.path)!r})"
+
+
+def json_safe(value: Any) -> Any:
+    """The value with numpy types as Python ones and non-finite floats as strings ("inf")."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        v = float(value)
+        return v if math.isfinite(v) else str(v)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.ndarray):
+        return json_safe(value.tolist())
+    return value

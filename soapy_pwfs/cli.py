@@ -339,6 +339,22 @@ def cmd_bench(args) -> int:
         result = run_stream_benchmark(out, report=lambda line: print(line, file=sys.stderr))
         print(json.dumps(result["summary"], indent=2))
         return EXIT_OK
+    if args.case is not None:
+        from soapy_pwfs.bench.suite import run_named_case
+
+        if args.config is not None or args.quick or args.peers:
+            raise UsageError(
+                "--case", "runs one named case alone: give no CONFIG, --quick or --peers"
+            )
+        out = (
+            args.out
+            if args.out != DEFAULT_BENCH_OUT
+            else f"benchmarks/results/bench_{args.case}.json"
+        )
+        preflight.check_output_file(Path(out), suffixes=(".json",))
+        result = run_named_case(args.case, out, report=lambda line: print(line, file=sys.stderr))
+        print(json.dumps(result["summary"], indent=2))
+        return EXIT_OK if "error" not in result["summary"] else 1
     preflight.check_output_file(Path(args.out), suffixes=(".json",))
     result = run_benchmarks(
         args.config,
@@ -553,6 +569,24 @@ def cmd_dispersion(args) -> int:
     return 0
 
 
+def cmd_calibrate(args) -> int:
+    """Measure the interaction matrix chunk by chunk into the cache (resumable)."""
+    from soapy_pwfs.assembly.calibration_tasks import spread_calibration
+    from soapy_pwfs.scheduler_check import check_scheduler
+
+    plan = _load(args)
+    check_scheduler(args.scheduler)
+    t0 = time.perf_counter()
+    interaction = spread_calibration(
+        plan.config, args.scheduler, report=lambda line: print(line, file=sys.stderr, flush=True)
+    )
+    print(
+        f"interaction matrix {interaction.shape[0]} slopes x {interaction.shape[1]} modes "
+        f"in the cache ({time.perf_counter() - t0:.1f} s); 'soapy_pwfs run' reads it"
+    )
+    return EXIT_OK
+
+
 def cmd_examples(args) -> int:
     """List the shipped configurations, print one, or copy one (or all) into a folder."""
     from soapy_pwfs import shipped
@@ -626,10 +660,29 @@ def build_parser() -> argparse.ArgumentParser:
     _add_gains_command(sub, common)
     _add_plot_command(sub, common)
     _add_dispersion_command(sub, common)
+    _add_calibrate_command(sub, common)
     _add_cache_command(sub, common)
     _add_soapy_command(sub, common)
     _add_examples_command(sub, common)
     return parser
+
+
+def _add_calibrate_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs calibrate``."""
+    p = sub.add_parser(
+        "calibrate",
+        parents=[common],
+        help="measure a configuration's interaction matrix into the cache, in chunks "
+        "(resumable; on a process pool or Dask)",
+    )
+    _with_config(p)
+    p.add_argument(
+        "--scheduler",
+        default="serial",
+        help="serial, processes, dask (a local cluster) or a Dask scheduler address "
+        "(tcp://host:8786)",
+    )
+    p.set_defaults(func=cmd_calibrate)
 
 
 def _with_config(p: argparse.ArgumentParser, required: bool = True) -> None:
@@ -678,6 +731,13 @@ def _add_bench_command(sub, common: argparse.ArgumentParser) -> None:
         action="store_true",
         help="only the photon-stream case: stream vs frame mode at mag 6-8 "
         "(writes benchmarks/results/bench_stream.json)",
+    )
+    p.add_argument(
+        "--case",
+        choices=("elt",),
+        help="one named case alone: elt = the 39 m MKID pyramid of conf/elt_xao_mkid.yaml "
+        "(set-up, calibration, 40 loop frames; the calibration is cached: a second run "
+        "reads it) -> benchmarks/results/bench_elt.json",
     )
     p.set_defaults(func=cmd_bench)
 

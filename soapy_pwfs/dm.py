@@ -13,6 +13,7 @@ import contextlib
 import io
 import math
 import warnings
+from typing import Protocol
 
 import numpy as np
 
@@ -59,6 +60,26 @@ def make_kl_modes(n_modes: int, pupil: np.ndarray, central_obstruction: float) -
     modes = np.zeros((n_modes, *pupil.shape))
     modes[:, inside] = (q * math.sqrt(n_inside)).T
     return modes
+
+
+class Mirror(Protocol):
+    """What the loop asks of a deformable mirror (:class:`ModalDM`,
+    :class:`soapy_pwfs.dm_actuators.ActuatorDM`)."""
+
+    pupil: np.ndarray
+
+    @property
+    def n_modes(self) -> int:
+        """Number of controlled modes."""
+        ...
+
+    def opd_nm(self, commands_nm: np.ndarray) -> np.ndarray:
+        """Mirror OPD (n, n) in nm for modal commands (nm RMS)."""
+        ...
+
+    def project(self, opd_nm: np.ndarray) -> np.ndarray:
+        """Modal coefficients (nm RMS) of an OPD (``(..., n, n)``)."""
+        ...
 
 
 class ModalDM:

@@ -12,12 +12,10 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import platform
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import aotools
 import numba
@@ -34,6 +32,7 @@ from soapy_pwfs.cache import (
     LockHeldError,
     atomic_write_text,
     exclusive_lock,
+    json_safe,
     probe_writable,
     publish_folder,
     remove_dead_staging,
@@ -150,22 +149,6 @@ def run_folder_lock(out: Path) -> Iterator[None]:
             f"{out} is being written by another soapy_pwfs run ({exc.owner}): wait for it "
             "to finish or choose another --out",
         ) from None
-
-
-def json_safe(value: Any) -> Any:
-    """The value with numpy types as Python ones and non-finite floats as strings ("inf")."""
-    if isinstance(value, dict):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else str(v)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.ndarray):
-        return json_safe(value.tolist())
-    return value
 
 
 def versions() -> dict[str, str]:

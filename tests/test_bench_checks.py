@@ -193,3 +193,32 @@ def test_a_floor_that_stays_too_slow_is_reported_unreliable():
     assert bench.floor_problem(5.9, 40, 4.0, 40) is None
     assert bench.floor_problem(6.1, 40, 4.0, 40) is not None
     assert bench.floor_problem(80.0, 40, None, None) is None  # no own stage to compare
+
+
+def test_a_named_case_runs_alone_and_writes_its_json(tmp_path, monkeypatch):
+    """``bench --case NAME``: one case in its own process, its figures in the summary
+    (a cheap case stands in for the 39 m one, which takes a quarter of an hour)."""
+    import json
+
+    from soapy_pwfs.bench import suite
+
+    monkeypatch.setitem(
+        suite.NAMED_CASES, "tiny", ("optimizer_update_cost", {"n_modes": 20, "window_frames": 64})
+    )
+    out = tmp_path / "bench_tiny.json"
+    result = suite.run_named_case("tiny", out)
+    assert result["case"] == "tiny" and json.loads(out.read_text())["cases"][0]["case"]
+    assert "error" not in result["summary"]
+
+
+def test_the_elt_case_refuses_other_bench_options():
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", "soapy_pwfs", "bench", "--case", "elt", "--quick"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 2 and "--case" in out.stderr

@@ -101,7 +101,7 @@ def write_bin_registration(
     study: DispersionStudyConfig, result: dict[str, Any], out: Path
 ) -> list[Path]:
     """``bin_resolving_power.csv``, ``.json`` and ``.png`` in ``out``."""
-    from soapy_pwfs.outputs import json_safe
+    from soapy_pwfs.cache import json_safe
 
     out.mkdir(parents=True, exist_ok=True)
     table = out / "bin_resolving_power.csv"

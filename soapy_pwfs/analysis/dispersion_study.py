@@ -207,7 +207,7 @@ def compute_study(study: DispersionStudyConfig) -> dict[str, Any]:
 
 def write_study(study: DispersionStudyConfig, result: dict[str, Any], out: Path) -> list[Path]:
     """Write the offset table (CSV), the usable bands (CSV + JSON) and the figure (PNG)."""
-    from soapy_pwfs.outputs import json_safe
+    from soapy_pwfs.cache import json_safe
 
     out.mkdir(parents=True, exist_ok=True)
     lam = result["wavelengths_nm"]

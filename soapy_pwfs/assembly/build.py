@@ -24,7 +24,7 @@ from soapy_pwfs.cache import DiskCache, WisdomFile, array_checksum, hash_inputs
 from soapy_pwfs.config.keys import config_key
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.reconstructor import ControlMatrix
-from soapy_pwfs.dm import ModalDM, make_kl_modes
+from soapy_pwfs.dm import Mirror, ModalDM, make_kl_modes
 from soapy_pwfs.errors import ConfigError, ParameterError
 from soapy_pwfs.families.protocols import Detector, SensorOptics
 from soapy_pwfs.families.sensor import PolychromaticSensor, ProgressCallback
@@ -48,7 +48,7 @@ class Components:
     optics: SensorOptics
     detector: Detector
     sensor: PolychromaticSensor
-    dm: ModalDM
+    dm: Mirror
     atmosphere: Atmosphere
     science: ScienceCamera
     interaction: np.ndarray
@@ -137,6 +137,14 @@ def calibration_key(plan: Plan) -> str:
     return _hash(calibration_inputs(plan))
 
 
+def _dm_key(config: SimulationConfig) -> dict:
+    """What the mirror's modes depend on; the KL mirror's key is the one it always had."""
+    dm = config.dm
+    if dm.basis == "kl":
+        return {"n_modes": dm.n_modes}
+    return {**asdict(dm), "L0_m": config.atmosphere.L0_m}
+
+
 def calibration_inputs(plan: Plan) -> dict:
     """What an interaction matrix depends on (hashed into its cache key)."""
     config, detector, photons = plan.config, plan.detector, plan.photons_per_band
@@ -160,7 +168,7 @@ def calibration_inputs(plan: Plan) -> dict:
                 "wfs": plan.wfs.cache_key(),
                 "detector": detector.cache_key(),
                 "flux": np.round(flux, 10).tolist(),
-                "dm": asdict(config.dm),
+                "dm": _dm_key(config),
                 # the reconstructor is left out: every one inverts the same matrix
                 "reduction": plan.scheme.reduction.cache_key(),
                 "pushpull_nm": config.control.pushpull_nm,
@@ -181,7 +189,7 @@ def calibration_inputs(plan: Plan) -> dict:
 def build_control_matrix(
     plan: Plan,
     sensor: PolychromaticSensor,
-    dm: ModalDM,
+    dm: Mirror,
     interaction: np.ndarray,
 ) -> ControlMatrix:
     """Control matrix of the configured reconstructor.
@@ -199,7 +207,7 @@ def build_control_matrix(
         raise ConfigError(f"control.{exc.parameter}", exc.reason) from None
 
 
-def kl_prior_variance_nm2(config: SimulationConfig, dm: ModalDM) -> np.ndarray:
+def kl_prior_variance_nm2(config: SimulationConfig, dm: Mirror) -> np.ndarray:
     """Open-loop variance of each KL mode (nm^2) from a short set of random screens."""
     from aotools.turbulence.phasescreen import ft_phase_screen
 
@@ -215,8 +223,10 @@ def kl_prior_variance_nm2(config: SimulationConfig, dm: ModalDM) -> np.ndarray:
     return np.var(np.array(samples), axis=0) + 1e-6
 
 
-def build_dm(config: SimulationConfig, pupil: np.ndarray, cache: DiskCache) -> ModalDM:
-    """Modal DM on the KL basis (cached on disk)."""
+def build_dm(config: SimulationConfig, pupil: np.ndarray, cache: DiskCache) -> Mirror:
+    """The DM of ``dm.basis``: KL modes on the pupil, or actuators (cached on disk)."""
+    if config.dm.basis == "actuator_kl":
+        return build_actuator_dm(config, pupil, cache)
     n_phase = pupil.shape[0]
     obstruction = config.telescope.central_obstruction
     # The basis is orthonormal on its pupil: a pupil other than the binary annulus
@@ -242,10 +252,55 @@ def build_dm(config: SimulationConfig, pupil: np.ndarray, cache: DiskCache) -> M
     return ModalDM(modes.astype(float), pupil)
 
 
+def build_actuator_dm(config: SimulationConfig, pupil: np.ndarray, cache: DiskCache) -> Mirror:
+    """Actuator mirror with the KL basis of its own space (the basis cached on disk)."""
+    from soapy_pwfs.dm_actuators import (
+        ActuatorDM,
+        actuator_kl_basis,
+        actuator_positions,
+        default_actuators_across,
+        influence_matrix,
+    )
+
+    d = config.dm
+    across = d.actuators_across or default_actuators_across(d.n_modes)
+    diameter = config.telescope.diameter_m
+    obstruction = config.telescope.central_obstruction
+    try:
+        positions, pitch = actuator_positions(across, diameter, obstruction)
+        influence = influence_matrix(pupil, diameter, positions, pitch, d.coupling)
+    except ParameterError as exc:
+        raise ConfigError(f"dm.{exc.parameter}", exc.reason) from None
+    inputs = {
+        "v": __version__,
+        "n": d.n_modes,
+        "px": pupil.shape[0],
+        "obs": obstruction,
+        "across": across,
+        "coupling": d.coupling,
+        "D": diameter,
+        "L0": config.atmosphere.L0_m,
+        "pupil": array_checksum({"pupil": pupil}),
+    }
+    key = _hash(inputs)
+    cached = cache.load("actuator_kl", key, shapes={"basis": (len(positions), d.n_modes)})
+    if cached is None:
+        try:
+            basis, _ = actuator_kl_basis(influence, positions, config.atmosphere.L0_m, d.n_modes)
+        except ParameterError as exc:
+            raise ConfigError(f"dm.{exc.parameter}", exc.reason) from None
+        # used as stored, made or read back: a result must not depend on the cache state
+        basis = basis.astype(np.float32)
+        cache.save("actuator_kl", key, inputs=inputs, basis=basis)
+    else:
+        basis = cached["basis"]
+    return ActuatorDM(influence, basis, pupil)
+
+
 def calibrate(
     plan: Plan,
     sensor: PolychromaticSensor,
-    dm: ModalDM,
+    dm: Mirror,
     cache: DiskCache,
     progress: ProgressCallback | None = None,
 ) -> np.ndarray:
@@ -258,11 +313,58 @@ def calibrate(
     )
     if cached is not None:
         return cached["interaction"]
-    interaction = sensor.interaction_matrix(
-        dm.opd_nm, dm.n_modes, config.control.pushpull_nm, progress=progress
-    )
+    parts = []
+    for lo, hi in calibration_chunks(dm.n_modes):
+        parts.append(
+            calibration_part(
+                sensor, dm, cache, im_inputs, lo, hi, config.control.pushpull_nm, progress
+            )
+        )
+    interaction = np.concatenate(parts, axis=1)
     cache.save("interaction", im_key, inputs=im_inputs, interaction=interaction)
+    for lo, hi in calibration_chunks(dm.n_modes):  # the whole matrix holds them now
+        cache.remove("interaction_part", _hash(_part_inputs(im_inputs, lo, hi)))
     return interaction
+
+
+#: Modes per calibration chunk: a multiple of the sensor's batch (16), so chunking
+#: changes no column; each chunk is cached as it is done (an interrupted calibration
+#: resumes from its last chunk) and is a task a scheduler can run elsewhere.
+CALIBRATION_CHUNK_MODES = 64
+
+
+def calibration_chunks(n_modes: int, size: int = CALIBRATION_CHUNK_MODES) -> list[tuple[int, int]]:
+    """``(first, stop)`` mode ranges of the calibration chunks."""
+    return [(lo, min(lo + size, n_modes)) for lo in range(0, n_modes, size)]
+
+
+def _part_inputs(im_inputs: dict, lo: int, hi: int) -> dict:
+    return {**im_inputs, "modes": [lo, hi]}
+
+
+def calibration_part(
+    sensor: PolychromaticSensor,
+    dm: Mirror,
+    cache: DiskCache,
+    im_inputs: dict,
+    lo: int,
+    hi: int,
+    amplitude_nm: float,
+    progress: ProgressCallback | None = None,
+) -> np.ndarray:
+    """Columns ``lo:hi`` of the interaction matrix, from the cache or measured and cached."""
+    inputs = _part_inputs(im_inputs, lo, hi)
+    key = _hash(inputs)
+    cached = cache.load("interaction_part", key, shapes={"columns": (sensor.n_slopes, hi - lo)})
+    if cached is not None:
+        if progress is not None:
+            progress(hi, dm.n_modes)
+        return cached["columns"]
+    columns = sensor.interaction_matrix(
+        dm.opd_nm, dm.n_modes, amplitude_nm, progress=progress, modes=(lo, hi)
+    )
+    cache.save("interaction_part", key, inputs=inputs, columns=columns)
+    return columns
 
 
 def build_atmosphere(

@@ -110,6 +110,40 @@ def check_modes(config: SimulationConfig, n_phase: int) -> None:
             f"{config.dm.n_modes} modes cannot be represented on ~{n_pupil:.0f} pupil pixels; "
             "raise the phase sampling (wfs.oversampling for a pyramid) or lower dm.n_modes",
         )
+    if config.dm.basis == "actuator_kl":
+        check_actuators(config, n_phase)
+
+
+def check_actuators(config: SimulationConfig, n_phase: int) -> None:
+    """Refuse an actuator mirror too coarse for its modes or too fine for the pixels."""
+    from soapy_pwfs.dm_actuators import actuator_positions, default_actuators_across
+
+    d = config.dm
+    across = d.actuators_across or default_actuators_across(d.n_modes)
+    key = "dm.actuators_across" if d.actuators_across else "dm.n_modes"
+    pitch_px = n_phase / (across - 1) if across > 1 else 0.0
+    if across < 3:
+        raise ConfigError(key, f"the mirror needs >= 3 actuators across (got {across})")
+    if pitch_px < 2.0:
+        raise ConfigError(
+            key,
+            f"{across} actuators across {n_phase} phase px put {pitch_px:.2f} px between "
+            "actuators; influence functions need >= 2: lower dm.actuators_across or raise "
+            "the phase sampling",
+        )
+    positions, _ = actuator_positions(
+        across, config.telescope.diameter_m, config.telescope.central_obstruction
+    )
+    r = np.hypot(positions[:, 0], positions[:, 1])
+    radius = config.telescope.diameter_m / 2
+    inner = config.telescope.central_obstruction * radius
+    in_pupil = int(np.sum((r <= radius) & (r >= inner)))
+    if d.n_modes >= in_pupil:
+        raise ConfigError(
+            "dm.n_modes",
+            f"{d.n_modes} modes need more than the {in_pupil} actuators inside the pupil "
+            f"({across} across); raise dm.actuators_across or leave it 0 (automatic)",
+        )
 
 
 def band_groups(config: SimulationConfig, detector: DetectorMember) -> np.ndarray | None:

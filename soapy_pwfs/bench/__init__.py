@@ -31,6 +31,7 @@ times) and runs frames (seconds per frame). With ``--peers`` the peer timing scr
 from soapy_pwfs.bench.cases import (
     GAIN_UPDATE_CASES,
     NOMINAL_FRAME_S,
+    elt_case,
     gain_probe_cost,
     loop_case,
     loop_overhead,
@@ -45,7 +46,14 @@ from soapy_pwfs.bench.fft_floor import (
     honest_floor,
 )
 from soapy_pwfs.bench.stream import stream_case
-from soapy_pwfs.bench.suite import BAND_SETS, SAMPLINGS, run_benchmarks, run_stream_benchmark
+from soapy_pwfs.bench.suite import (
+    BAND_SETS,
+    NAMED_CASES,
+    SAMPLINGS,
+    run_benchmarks,
+    run_named_case,
+    run_stream_benchmark,
+)
 from soapy_pwfs.bench.summary import machine_info, summarise
 from soapy_pwfs.bench.timing import (
     MAX_ATTEMPTS,
@@ -62,9 +70,11 @@ __all__ = [
     "GAIN_UPDATE_CASES",
     "MAX_ATTEMPTS",
     "MAX_SPREAD",
+    "NAMED_CASES",
     "NOMINAL_FRAME_S",
     "SAMPLINGS",
     "checked_timings",
+    "elt_case",
     "fft_implementations",
     "floor_problem",
     "gain_probe_cost",
@@ -76,6 +86,7 @@ __all__ = [
     "optimizer_update_cost",
     "repeat_ms",
     "run_benchmarks",
+    "run_named_case",
     "run_stream_benchmark",
     "shipped_path",
     "spread",

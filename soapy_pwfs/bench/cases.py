@@ -152,21 +152,32 @@ def _own_fft_times(prop, repeats: int) -> list[float]:
 
 
 def loop_case(
-    config_path: str, frames: int, overrides: dict | None = None, label: str | None = None
+    config_path: str,
+    frames: int,
+    overrides: dict | None = None,
+    label: str | None = None,
+    cache_dir: str | None = None,
+    overhead_rounds: int = 5,
+    overhead_frames: int = 20,
 ) -> dict:
-    """Set-up times (empty cache) and seconds per closed-loop frame of a configuration
-    (``overrides``: dotted keys, e.g. a single-band scheme of a two-band file)."""
-    with tempfile.TemporaryDirectory() as cache:
+    """Set-up times and seconds per closed-loop frame of a configuration
+    (``overrides``: dotted keys, e.g. a single-band scheme of a two-band file).
+
+    ``cache_dir`` None: an empty temporary cache (the set-up times are a first run's);
+    a folder: that cache (a calibration it holds is read, not timed again).
+    """
+    with tempfile.TemporaryDirectory() as scratch:
         config = load_config(
             config_path,
             {**(overrides or {}), "loop.frames": frames, "loop.burn_in_frames": frames // 5},
         )
         t0 = time.perf_counter()
-        sim = Simulation(config, cache_dir=Path(cache))
+        sim = Simulation(config, cache_dir=Path(cache_dir or scratch))
         build_s = time.perf_counter() - t0
-        sim.run(frames=5)
+        sim.run(frames=min(5, frames))
         result = sim.run()
-        overhead = loop_overhead(sim)
+        overhead = loop_overhead(sim, overhead_rounds, overhead_frames)
+        mirror_bytes = getattr(sim.components.dm, "nbytes", None)
     return {
         "case": "loop",
         "label": label,
@@ -180,8 +191,29 @@ def loop_case(
         "frames": frames,
         "long_exposure_strehl": result.long_exposure_strehl,
         **overhead,
+        "dm_basis": config.dm.basis,
+        "dm_mib": None if mirror_bytes is None else mirror_bytes / 2**20,
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
+
+
+def elt_case(frames: int = 40, cache_dir: str | None = None) -> dict:
+    """The 39 m MKID pyramid of ``conf/elt_xao_mkid.yaml``: set-up, calibration, loop.
+
+    Calibration (2 x modes noiseless frames) is most of a first run; with ``cache_dir``
+    a calibration made before is read back (``setup_s`` then shows it).
+    """
+    from soapy_pwfs.cache import default_cache_dir
+
+    out = loop_case(
+        shipped_path("elt_xao_mkid"),
+        frames,
+        label="elt_xao_mkid",
+        cache_dir=str(cache_dir or default_cache_dir()),
+        overhead_rounds=3,
+        overhead_frames=5,
+    )
+    return {**out, "case": "elt"}
 
 
 def loop_overhead(sim: Simulation, rounds: int = 5, frames: int = 20) -> dict:

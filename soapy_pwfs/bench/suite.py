@@ -180,6 +180,45 @@ def run_benchmarks(
     return result
 
 
+#: Single cases of ``soapy_pwfs bench --case NAME``: the bench function and its payload.
+NAMED_CASES = {"elt": ("elt_case", {"frames": 40})}
+
+
+def run_named_case(name: str, out: str | Path, report: Report | None = None) -> dict:
+    """One named case (``NAMED_CASES``) in its own process, written as a bench JSON."""
+    report = report or (lambda line: None)
+    kind, payload = NAMED_CASES[name]
+    report(f"case {name}: {kind}({payload})")
+    case = _subprocess_case(kind, payload, report)
+    summary = {
+        key: case.get(key)
+        for key in (
+            "build_s",
+            "setup_s",
+            "seconds_per_frame",
+            "loop_frame_ms",
+            "loop_wfs_frame_ms",
+            "loop_over_wfs",
+            "long_exposure_strehl",
+            "n_modes",
+            "dm_basis",
+            "dm_mib",
+            "peak_rss_mib",
+            "error",
+        )
+        if key in case
+    }
+    result = {
+        "machine": machine_info(),
+        "case": name,
+        "cases": [case],
+        "summary": summary,
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+    _write_result(Path(out), result, report)
+    return result
+
+
 def _write_result(out: Path, result: dict, report: Callable[[str], None]) -> None:
     """Write a benchmark result as JSON (atomically: an interrupted write leaves none)."""
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -199,6 +199,32 @@ class DMConfig:
     """Modal deformable mirror."""
 
     n_modes: int = spec(500, "Controlled KL modes (piston excluded).", "", ge=1)
+    basis: str = spec(
+        "kl",
+        "kl: continuous KL modes on the pupil (aotools; a dense modes x pixels array); "
+        "actuator_kl: a mirror of Gaussian actuators driven through the KL basis of its "
+        "own space (sparse influence functions: no modes x pixels array, for large "
+        "telescopes).",
+        "",
+        choices=("kl", "actuator_kl"),
+        since=2,
+    )
+    actuators_across: int = spec(
+        0,
+        "actuator_kl: actuators across the diameter (Fried geometry); 0: "
+        "ceil(sqrt(2 n_modes)) + 1, about 1.6 n_modes actuators in the pupil.",
+        "",
+        ge=0,
+        since=2,
+    )
+    coupling: float = spec(
+        0.15,
+        "actuator_kl: an influence function's value at the neighbouring actuator.",
+        "",
+        gt=0,
+        lt=1,
+        since=2,
+    )
 
 
 @dataclass(frozen=True)

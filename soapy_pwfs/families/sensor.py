@@ -211,6 +211,7 @@ class PolychromaticSensor:
         amplitude_nm: float,
         batch: int = 16,
         progress: ProgressCallback | None = None,
+        modes: tuple[int, int] | None = None,
     ) -> np.ndarray:
         """Push-pull interaction matrix (n_slopes, n_modes), slopes per nm RMS.
 
@@ -225,11 +226,16 @@ class PolychromaticSensor:
             Modes propagated together (each gives a push and a pull OPD).
         progress : callable, optional
             Called with (modes done, n_modes).
+        modes : (int, int), optional
+            Only the columns ``first:stop`` (a calibration chunk); batches start at
+            ``first``, so a chunk starting on a multiple of ``batch`` gives the columns
+            the whole matrix has.
         """
         columns = []
         eye = np.eye(n_modes)
-        for lo in range(0, n_modes, batch):
-            hi = min(lo + batch, n_modes)
+        first, stop = (0, n_modes) if modes is None else modes
+        for lo in range(first, stop, batch):
+            hi = min(lo + batch, stop)
             opds = np.stack(
                 [modes_opd(sign * amplitude_nm * eye[m]) for m in range(lo, hi) for sign in (1, -1)]
             )

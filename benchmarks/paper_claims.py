@@ -164,9 +164,11 @@ def claims(root: Path, profile: str, level: float) -> list[tuple[str, str, str, 
         if len(mags) > 1:
             lo, mid, hi = mags[0], mags[1], mags[-1]
             bright_mags = [m for m in mags if m <= 11.0]
+            # the loss is read at the faintest magnitude of the plateau: show that one
+            end = bright_mags[-1] if len(bright_mags) > 1 else mid
             plateau = (
-                f"mag {lo:g} -> {mid:g}: 1700 {a17[lo]:.3f} -> {a17[mid]:.3f}, "
-                f"500 {a5[lo]:.3f} -> {a5[mid]:.3f}"
+                f"mag {lo:g} -> {end:g}: 1700 {a17[lo]:.3f} -> {a17[end]:.3f}, "
+                f"500 {a5[lo]:.3f} -> {a5[end]:.3f}"
             )
             if len(bright_mags) > 1:
                 b = bright_mags[-1]

@@ -18,6 +18,7 @@ from soapy_pwfs.experiments.sweep_point import fingerprint
 ROOT = Path(__file__).resolve().parents[1]
 STORE = ROOT / "results" / "paper" / "store"
 TUNED_STORE = ROOT / "results" / "paper_tuned" / "store"
+OG_TUNED_STORE = ROOT / "results" / "paper_tuned" / "og_store"
 
 
 def _stored_runs() -> list[dict]:
@@ -52,6 +53,11 @@ def test_every_tuned_run_keeps_its_fingerprint_and_ran_with_optimized_gains():
     # the campaign at tuned control (issue 19) shares the paper's figures, not its store
     rows = [json.loads(p.read_text()) for p in sorted(TUNED_STORE.glob("*.json"))]
     assert rows, "results/paper_tuned/store is empty"
+    og_rows = [json.loads(p.read_text()) for p in sorted(OG_TUNED_STORE.glob("*.json"))]
+    assert og_rows, "results/paper_tuned/og_store is empty"
+    for row in og_rows:  # the optical-gain-compensated loops with tuned gains
+        assert row["config"]["control"]["optical_gain_compensation"] == "integrator"
+    rows += og_rows
     for row in rows:
         config = config_from_dict(row["config"])
         assert config.control.modal_gains == "optimized", row["fingerprint"]

@@ -141,6 +141,7 @@ def test_every_committed_stored_run_is_sealed_and_only_the_record_was_added():
     paths = sorted(STORE.glob("*.json"))
     assert len(paths) >= 320
     paths += sorted((ROOT / "results" / "paper_tuned" / "store").glob("*.json"))
+    paths += sorted((ROOT / "results" / "paper_tuned" / "og_store").glob("*.json"))
     for path in paths:
         text = path.read_text()
         row = json.loads(text)

@@ -67,6 +67,9 @@ def fitting_servo_budget(config: SimulationConfig) -> dict:
     """A simple error budget at the science wavelength (rad^2 and expected Strehl).
 
     Fitting: ``0.2944 N^(-sqrt(3)/2) (D/r0)^(5/3)`` (Noll 1976, Kolmogorov, N modes).
+    An actuator mirror's own limit, ``0.28 (pitch/r0)^(5/3)``, is never the larger: it
+    has at least as many actuators in the pupil as modes (refused otherwise), and N
+    actuators fit about as N modes do (0.229 N^-0.83 against 0.294 N^-0.87).
     Servo: ``(f_G / f_c)^(5/3)`` with the Greenwood frequency ``0.427 v / r0`` and the
     integrator bandwidth ``f_c = g f_s / (2 pi (1 + delay))`` (a rough 0 dB crossing).
     Photon noise and aliasing are not included. It is an estimate, not a bound: the
@@ -92,6 +95,15 @@ def fitting_servo_budget(config: SimulationConfig) -> dict:
         "greenwood_hz": f_g,
         "bandwidth_hz": f_c,
     }
+
+
+def _mirror_text(config: SimulationConfig) -> str:
+    if config.dm.basis != "actuator_kl":
+        return ""
+    from soapy_pwfs.dm_actuators import default_actuators_across
+
+    across = config.dm.actuators_across or default_actuators_across(config.dm.n_modes)
+    return f" of a {across}-across actuator mirror"
 
 
 def _resolving_power_text(value) -> str:
@@ -140,7 +152,8 @@ def info_lines(plan: Plan, info: dict, source: str) -> list[str]:
     lines += [
         f"science: {sci['wavelength_nm']:g} nm, r0 {sci['r0_m']:.3f} m, "
         f"D/r0 {sci['d_over_r0']:.1f}; "
-        f"{info['dm_modes']} KL modes: fitting {budget['fitting_rad2']:.3f} rad^2, servo "
+        f"{info['dm_modes']} KL modes{_mirror_text(config)}: "
+        f"fitting {budget['fitting_rad2']:.3f} rad^2, servo "
         f"{budget['servo_rad2']:.3f} rad^2 -> Strehl ~{budget['strehl_expected']:.3f} "
         "(Kolmogorov budget without noise or aliasing; a simulated loop with a finite "
         "outer scale and phase sampling usually does better)",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -171,3 +172,12 @@ def test_the_actuator_mirror_closes_the_loop_as_the_kl_mirror_does():
     )
     assert strehl["actuator_kl"] > 0.85 and open_loop < 0.5
     assert strehl["actuator_kl"] == pytest.approx(strehl["kl"], abs=0.03)
+
+
+def test_info_names_the_actuator_mirror():
+    from soapy_pwfs.assembly import load_plan
+    from soapy_pwfs.info import derived_quantities, info_lines
+
+    plan = load_plan(Path(__file__).parents[1] / "conf" / "elt_xao_mkid.yaml")
+    text = "\n".join(info_lines(plan, derived_quantities(plan), "elt_xao_mkid"))
+    assert "500 KL modes of a 76-across actuator mirror" in text

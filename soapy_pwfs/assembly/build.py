@@ -323,7 +323,7 @@ def calibrate(
     interaction = np.concatenate(parts, axis=1)
     cache.save("interaction", im_key, inputs=im_inputs, interaction=interaction)
     for lo, hi in calibration_chunks(dm.n_modes):  # the whole matrix holds them now
-        cache.remove("interaction_part", _hash(_part_inputs(im_inputs, lo, hi)))
+        cache.remove("interaction_part", _hash(calibration_part_inputs(im_inputs, lo, hi)))
     return interaction
 
 
@@ -338,7 +338,8 @@ def calibration_chunks(n_modes: int, size: int = CALIBRATION_CHUNK_MODES) -> lis
     return [(lo, min(lo + size, n_modes)) for lo in range(0, n_modes, size)]
 
 
-def _part_inputs(im_inputs: dict, lo: int, hi: int) -> dict:
+def calibration_part_inputs(im_inputs: dict, lo: int, hi: int) -> dict:
+    """What the columns ``lo:hi`` of a calibration depend on (their cache key's inputs)."""
     return {**im_inputs, "modes": [lo, hi]}
 
 
@@ -353,7 +354,7 @@ def calibration_part(
     progress: ProgressCallback | None = None,
 ) -> np.ndarray:
     """Columns ``lo:hi`` of the interaction matrix, from the cache or measured and cached."""
-    inputs = _part_inputs(im_inputs, lo, hi)
+    inputs = calibration_part_inputs(im_inputs, lo, hi)
     key = _hash(inputs)
     cached = cache.load("interaction_part", key, shapes={"columns": (sensor.n_slopes, hi - lo)})
     if cached is not None:

@@ -23,8 +23,6 @@ from pathlib import Path
 import numpy as np
 
 from soapy_pwfs.assembly.build import (
-    _hash,
-    _part_inputs,
     build_detector,
     build_dm,
     build_optics,
@@ -32,9 +30,10 @@ from soapy_pwfs.assembly.build import (
     calibrate,
     calibration_chunks,
     calibration_inputs,
+    calibration_part_inputs,
 )
 from soapy_pwfs.assembly.plan import resolve
-from soapy_pwfs.cache import DiskCache
+from soapy_pwfs.cache import DiskCache, hash_inputs
 from soapy_pwfs.config.schema import SimulationConfig
 
 Report = Callable[[str], None]
@@ -66,12 +65,14 @@ def missing_chunks(config: SimulationConfig, cache: DiskCache) -> list[tuple[int
     """The chunks of the configuration's calibration its cache holds neither whole nor
     as parts."""
     inputs = calibration_inputs(resolve(config))
-    if cache.path("interaction", _hash(inputs)).exists():
+    if cache.path("interaction", hash_inputs(inputs)).exists():
         return []
     return [
         (lo, hi)
         for lo, hi in calibration_chunks(config.dm.n_modes)
-        if not cache.path("interaction_part", _hash(_part_inputs(inputs, lo, hi))).exists()
+        if not cache.path(
+            "interaction_part", hash_inputs(calibration_part_inputs(inputs, lo, hi))
+        ).exists()
     ]
 
 
@@ -111,8 +112,8 @@ def spread_calibration(
     worker_cache = str(cache.root) if scheduler in ("serial", "processes", "dask") else None
 
     def store(lo: int, hi: int, columns: np.ndarray) -> None:
-        part = _part_inputs(inputs, lo, hi)
-        cache.save("interaction_part", _hash(part), inputs=part, columns=columns)
+        part = calibration_part_inputs(inputs, lo, hi)
+        cache.save("interaction_part", hash_inputs(part), inputs=part, columns=columns)
         report(f"  modes {lo}-{hi - 1} stored")
 
     if todo:

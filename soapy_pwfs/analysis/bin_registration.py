@@ -28,6 +28,7 @@ for registration). Wavelengths in nm, offsets in detector px.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -174,6 +175,11 @@ def bin_spread(
     return BinSpread(registration, half_width, rms, per_bin / total if total > 0 else per_bin)
 
 
+def worst_half_width_px(*args: Any, **kwargs: Any) -> float:
+    """:func:`bin_spread`'s worst half-width over the bins (same arguments), px."""
+    return bin_spread(*args, **kwargs).worst_px
+
+
 def required_resolving_power(
     wavelengths_nm: np.ndarray,
     offsets_px: np.ndarray,
@@ -196,18 +202,19 @@ def required_resolving_power(
         np.asarray(np.logspace(0, 4, 200) if resolving_powers is None else resolving_powers, float)
     )
 
+    spread_at = functools.partial(
+        worst_half_width_px,
+        wavelengths_nm,
+        offsets_px,
+        density,
+        edges_nm,
+        reference_wavelength_nm=reference_wavelength_nm,
+        resolution_scaling=resolution_scaling,
+        coverage=coverage,
+    )
+
     def passes(r: float) -> bool:
-        spread = bin_spread(
-            wavelengths_nm,
-            offsets_px,
-            density,
-            edges_nm,
-            r,
-            reference_wavelength_nm,
-            resolution_scaling,
-            coverage,
-        )
-        return spread.worst_px <= limit_px
+        return spread_at(r) <= limit_px
 
     if not passes(math.inf):
         return None
@@ -271,19 +278,17 @@ def bin_registration_table(
                 reference_wavelength_nm,
                 resolution_scaling,
             )
-            worst = {
-                r: bin_spread(
-                    wavelengths_nm,
-                    offsets_px,
-                    density,
-                    edges,
-                    r,
-                    reference_wavelength_nm,
-                    resolution_scaling,
-                    coverage,
-                ).worst_px
-                for r in resolving_powers
-            }
+            spread_at = functools.partial(
+                worst_half_width_px,
+                wavelengths_nm,
+                offsets_px,
+                density,
+                edges,
+                reference_wavelength_nm=reference_wavelength_nm,
+                resolution_scaling=resolution_scaling,
+                coverage=coverage,
+            )
+            worst = {r: spread_at(r) for r in resolving_powers}
             rows.append(
                 {
                     "binning": binning,

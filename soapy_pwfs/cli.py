@@ -543,6 +543,39 @@ def cmd_soapy(args) -> int:
     return 0
 
 
+def cmd_energy_resolution(args) -> int:
+    """Noise-equivalent magnitudes an MKID's energy bins gain over a broadband CCD
+    (and, with --loops, the closed loops that check them)."""
+    from soapy_pwfs.analysis.energy_resolution import (
+        format_gain_table,
+        load_study,
+        loop_gain_lines,
+        noise_table,
+        run_loops,
+        write_noise_table,
+    )
+
+    study = load_study(args.study)
+    out = Path(args.out)
+    preflight.check_output_dir(out)
+
+    def report(line: str) -> None:
+        print(line, file=sys.stderr)
+
+    rows = noise_table(study, args.magnitude, report=report)
+    for path in write_noise_table(rows, study, out, args.magnitude):
+        print(f"wrote {path}")
+    print("\n".join(format_gain_table(rows, study)))
+    if args.loops:
+        store = Path(args.store) if args.store else None
+        loop_rows = run_loops(study, out / "loops", report, store, args.scheduler)
+        lines = loop_gain_lines(loop_rows)
+        (out / "loop_gain.md").write_text("\n".join(lines) + "\n")
+        print("\n".join(lines))
+        print(f"wrote {out / 'loop_gain.md'}")
+    return 0
+
+
 def cmd_dispersion(args) -> int:
     """Chromatic pupil offset versus wavelength of prism designs (table + figure)."""
     from soapy_pwfs.analysis.bin_registration_study import (
@@ -626,6 +659,8 @@ def _resolve_shipped_names(args) -> None:
         args.config = resolve_config_argument(args.config)
     if args.command == "paper":
         args.definition = [resolve_config_argument(d) for d in args.definition]
+    if args.command == "energy-resolution":
+        args.study = resolve_config_argument(args.study)
 
 
 def _add_set_option(parser: argparse.ArgumentParser, help_text: str) -> None:
@@ -660,6 +695,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_gains_command(sub, common)
     _add_plot_command(sub, common)
     _add_dispersion_command(sub, common)
+    _add_energy_resolution_command(sub, common)
     _add_calibrate_command(sub, common)
     _add_cache_command(sub, common)
     _add_soapy_command(sub, common)
@@ -868,6 +904,32 @@ def _add_dispersion_command(sub, common: argparse.ArgumentParser) -> None:
     p.add_argument("config", help="study YAML, or the shipped name dispersion/designs")
     p.add_argument("--out", default="runs/dispersion", help="output folder")
     p.set_defaults(func=cmd_dispersion)
+
+
+def _add_energy_resolution_command(sub, common: argparse.ArgumentParser) -> None:
+    """``soapy_pwfs energy-resolution``."""
+    p = sub.add_parser(
+        "energy-resolution",
+        parents=[common],
+        help="magnitudes an MKID's energy bins gain over a broadband CCD, against R",
+    )
+    p.add_argument("study", help="study YAML, or the shipped name broadband/energy_resolution")
+    p.add_argument("--out", default="runs/energy_resolution", help="output folder")
+    p.add_argument(
+        "--magnitude", type=float, default=12.0, help="guide-star magnitude of the noise table"
+    )
+    p.add_argument("--loops", action="store_true", help="also run the study's closed loops (long)")
+    p.add_argument(
+        "--scheduler",
+        default="serial",
+        help="closed loops on: serial, processes, dask, or a Dask scheduler address",
+    )
+    p.add_argument(
+        "--store",
+        help="folder of finished runs shared between sweeps (two commands with one store "
+        "split the closed loops between them)",
+    )
+    p.set_defaults(func=cmd_energy_resolution)
 
 
 def _add_cache_command(sub, common: argparse.ArgumentParser) -> None:

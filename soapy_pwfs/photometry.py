@@ -176,6 +176,19 @@ def _band_integral_relative(
     return half * (integrand @ weights)
 
 
+def _stellar_band_integral(
+    centres_um: NDArray[np.float64], widths_um: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Zero-colour photons per s per m^2 over each band: the density integrated across
+    the band, not the centre's density times the width (a 675 nm band at 787 nm has
+    ~12 % more photons than its centre says: the density falls ~10x over 450-1800 nm
+    and is convex)."""
+    nodes, weights = np.polynomial.legendre.leggauss(_N_QUADRATURE_NODES)
+    half = 0.5 * widths_um
+    wavelength_um = centres_um[:, None] + half[:, None] * nodes[None, :]
+    return half * (_zero_colour_density_s_m2_um(wavelength_um) @ weights)
+
+
 def _blackbody_photon_flux_s_m2(
     magnitude: float,
     centres_um: NDArray[np.float64],
@@ -328,7 +341,7 @@ def photons_per_frame(
                 f"must lie within [{lowest_um * NM_PER_UM:g}, {highest_um * NM_PER_UM:g}] nm "
                 "for model='stellar' (no extrapolation beyond the U and K zero points)",
             )
-        flux = _zero_colour_density_s_m2_um(centres_um) * widths_um * 10.0 ** (-0.4 * magnitude)
+        flux = _stellar_band_integral(centres_um, widths_um) * 10.0 ** (-0.4 * magnitude)
     elif model == "table":
         assert spectrum is not None  # checked above; narrows the type
         flux = _table_photon_flux_s_m2(magnitude, centres_nm, widths_nm, spectrum, reference_band)

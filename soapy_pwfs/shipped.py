@@ -29,7 +29,12 @@ from soapy_pwfs.preflight import check_output_dir
 CONF_PACKAGE = "soapy_pwfs._conf"
 
 #: The command that takes the files of each ``conf/`` subfolder (others: ``run``).
-COMMAND_OF_FOLDER = {"paper": "paper", "soapy": "soapy", "dispersion": "dispersion"}
+COMMAND_OF_FOLDER = {
+    "paper": "paper",
+    "soapy": "soapy",
+    "dispersion": "dispersion",
+    "broadband": "energy-resolution",
+}
 
 #: Native configurations and the Soapy YAML that models the same sensor inside Soapy:
 #: ``soapy_pwfs examples NAME --out DIR`` copies the Soapy YAML with the native one.
@@ -50,8 +55,9 @@ class ShippedConfig:
     description : str
         One line: the file's first comment line.
     command : str
-        The ``soapy_pwfs`` command that takes it (``run``, ``paper``, ``soapy`` or
-        ``dispersion``; a ``run`` configuration also suits ``info``, ``sweep``,
+        The ``soapy_pwfs`` command that takes it (``run``, ``paper``, ``soapy``,
+        ``dispersion`` or ``energy-resolution``; a ``run`` configuration also suits
+        ``info``, ``sweep``,
         ``flux`` and ``bench``).
     """
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from soapy_pwfs.assembly import config_from_dict, load_plan
+from soapy_pwfs.assembly import config_from_dict, load_plan, resolve
 from soapy_pwfs.assembly.build import build, calibration_key
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.loop import Simulation
@@ -149,3 +149,15 @@ def test_stream_sub_steps_must_divide_every_samples_points():
     with pytest.raises(ConfigError) as info:
         config_from_dict(data)
     assert info.value.key == "frame_builder.n_substeps"
+
+
+def test_every_sample_propagates_the_points_its_own_radius_needs():
+    # A band's blue sample has the largest radius in lambda/D: it takes more points than
+    # the band centre (the spacing rule), and the propagator uses what info reports.
+    from soapy_pwfs.assembly.build import build_optics
+
+    plan = resolve(config_from_dict(_broadband_small()))
+    _, optics = build_optics(plan)
+    reported = plan.wfs.modulation_points()
+    assert tuple(optics.propagator.n_points) == reported
+    assert reported[0] > reported[1]  # 700 nm against 900 nm in the first band

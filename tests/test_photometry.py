@@ -143,14 +143,25 @@ def test_equal_model_reference_band() -> None:
 
 
 def test_stellar_model_at_band_centres_uses_zero_points() -> None:
+    # The photons of a standard band are the interpolated density integrated over it:
+    # its zero point times its width, to within the curvature of the interpolation
+    # between neighbouring zero points (B, a local peak of the table, and U and K, at
+    # its ends, differ by 6-13 %).
     area_s = collecting_area_m2(8.0, 0.14) * 1e-3
-    for band in ("V", "H"):
+    for band in ("V", "R", "I", "J", "H"):
         centre_um, width_um = STANDARD_BANDS[band]
         photons = photons_per_frame(
             0.0, centre_um * 1e3, width_um * 1e3, model="stellar", **TELESCOPE
         )
         per_um = photons[0] / (area_s * width_um)
-        assert per_um == pytest.approx(zero_point_photons_s_m2_um(band), rel=1e-9)
+        assert per_um == pytest.approx(zero_point_photons_s_m2_um(band), rel=0.03)
+        # a band 1 % of the standard width: the density at the centre itself
+        narrow = photons_per_frame(
+            0.0, centre_um * 1e3, width_um * 10.0, model="stellar", **TELESCOPE
+        )
+        assert narrow[0] / (area_s * width_um / 100) == pytest.approx(
+            zero_point_photons_s_m2_um(band), rel=1e-3
+        )
     v_per_um = zero_point_photons_s_m2_um("V")
     h_per_um = zero_point_photons_s_m2_um("H")
     assert v_per_um == pytest.approx(1.0e11, rel=0.2)
@@ -167,7 +178,8 @@ def test_stellar_flux_ratio_follows_log_log_zero_point_interpolation() -> None:
     photons = photons_per_frame(10.0, BANDS_NM, [10.0, 10.0], model="stellar", **TELESCOPE)
     # 500 nm lies between B (0.44) and V (0.55); 1700 nm between H (1.60) and K (2.22).
     expected_ratio = interpolate(0.5, "B", "V") / interpolate(1.7, "H", "K")
-    assert photons[0] / photons[1] == pytest.approx(expected_ratio, rel=1e-9)
+    # the 10 nm bands integrate the power law: centre x width to O((w/lambda)^2)
+    assert photons[0] / photons[1] == pytest.approx(expected_ratio, rel=1e-4)
     # Sanity on the physics: an A0V star gives ~10x more photons/um at 500 nm than 1700 nm.
     assert 8.0 < expected_ratio < 20.0
 
@@ -321,3 +333,15 @@ def test_other_bad_inputs() -> None:
         collecting_area_m2(8.0, 1.5)
     with pytest.raises(ValueError, match="diameter_m"):
         collecting_area_m2(-1.0)
+
+
+def test_stellar_photons_of_a_band_are_the_sum_of_its_halves() -> None:
+    # 450-1800 nm: the density falls ~10x and is convex, so centre x width would give
+    # the two 675 nm halves 12 % fewer photons than the five 270 nm fifths.
+    wide = photons_per_frame(12.0, [787.5, 1462.5], [675.0], model="stellar", **TELESCOPE)
+    fifths = photons_per_frame(
+        12.0, [585.0, 855.0, 1125.0, 1395.0, 1665.0], [270.0], model="stellar", **TELESCOPE
+    )
+    whole = photons_per_frame(12.0, [1125.0], [1350.0], model="stellar", **TELESCOPE)
+    assert wide.sum() == pytest.approx(fifths.sum(), rel=2e-4)
+    assert whole[0] == pytest.approx(fifths.sum(), rel=2e-4)

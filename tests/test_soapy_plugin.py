@@ -391,8 +391,10 @@ def test_soapy_band_width_feeds_our_photometry_and_a_contradiction_is_refused():
 
     wide = photons(**{"WFS.0.wvlBandWidth": 200.0})
     narrow = photons(**{"WFS.0.wvlBandWidth": 100.0})
-    # a stellar spectrum: photons in proportion to the band width
-    np.testing.assert_allclose(wide, 2 * narrow, rtol=1e-9)
+    # a stellar spectrum integrated over the band: photons in proportion to the band
+    # width, to the curvature of the spectrum across it (3 % over 400-600 nm: B peak)
+    np.testing.assert_allclose(wide, 2 * narrow, rtol=0.05)
+    assert not np.allclose(wide, narrow, rtol=0.5)
     s = small_sim(**{"WFS.0.wvlBandWidth": 120.0, "WFS.0.bandwidths_nm": [50, 170]})
     with pytest.raises(sp.SoapyPluginError, match=r"WFS\[0\]\.wvlBandWidth"):
         s.aoinit()

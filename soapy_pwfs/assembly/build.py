@@ -159,6 +159,7 @@ def calibration_inputs(plan: Plan) -> dict:
         phot = config.photometry
         chromatic["spectrum"] = [phot.model, phot.temperature_k, phot.spectrum_csv]
         chromatic["sample_weights"] = np.round(plan.sampling.weights, 12).tolist()
+        chromatic["channel_points"] = list(plan.wfs.modulation_points())
     return json.loads(
         json.dumps(
             chromatic

@@ -31,6 +31,7 @@ from typing import Any
 import yaml
 
 from soapy_pwfs._version import __version__
+from soapy_pwfs.assembly.shared_calibration import calibrate_together
 from soapy_pwfs.cache import (
     LockHeldError,
     atomic_write_text,
@@ -251,6 +252,10 @@ def _run_checked_sweep(
         report(f"sweep: recomputing {len(ids)} point(s) whose settings changed: {why}")
     rows = [done[p.point_id] for p in points if p.point_id in done]
 
+    if todo and scheduler in ("serial", "processes", "dask"):  # workers share this cache
+        # configurations that differ only in how they read the light (detector, energy
+        # resolution, binning, reduction) share one optics pass of calibration
+        calibrate_together([configs[p.point_id] for p in todo], report=report, min_group=2)
     clock = _Eta(len(todo))
 
     def finished(row: dict, stored: bool = False) -> None:

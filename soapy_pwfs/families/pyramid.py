@@ -247,7 +247,11 @@ class PyramidMember:
                 s.modulation_arcsec,
                 self.geometry,
                 pupil=pupil,
-                n_modulation_points=[m.n_modulation_points for m in self.modulations],
+                # the user's counts (per band, for all its samples) or None: each
+                # channel then takes the spacing rule at its own radius, as from_config
+                # checked and describes (band-centre counts gave a band's blue sample
+                # too few points)
+                n_modulation_points=s.modulation_points,
                 backend=backend,
                 method=s.method,
                 kernels=kernels,

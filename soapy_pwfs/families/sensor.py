@@ -127,11 +127,28 @@ class PolychromaticSensor:
         ``photons_per_band`` defaults to the sensor's flux.
         """
         flux = self.photons_per_band if photons_per_band is None else photons_per_band
-        flux = self._channel_flux(np.asarray(flux, dtype=float))
         if self._modulated is not None:
+            flux = self._channel_flux(np.asarray(flux, dtype=float))
             opds = np.asarray(opd_nm).reshape(-1, *np.shape(opd_nm)[-2:])
             return self._grouped(np.stack([self._modulated.expected(opd, flux) for opd in opds]))
-        photons = self._images(opd_nm) * flux[None, :, None, None]
+        return self.frames_from_images(self._images(opd_nm), flux)
+
+    @property
+    def images_suffice(self) -> bool:
+        """Whether the detected frames follow from the channels' cycle-mean images alone
+        (:meth:`frames_from_images`); not so with dead time through the modulation."""
+        return self._modulated is None
+
+    def frames_from_images(self, images: np.ndarray, photons_per_band: np.ndarray) -> np.ndarray:
+        """Noiseless detected counts (N, band, y, x) from the channels' noiseless images.
+
+        ``images`` (N, channel, y, x), each channel summing to 1 (``optics`` output);
+        the detector (its band confusion, QE, pixel yield) and the band groups act
+        here, so sensors that share optics but not detectors can share the images
+        (:func:`interaction_matrices`).
+        """
+        flux = self._channel_flux(np.asarray(photons_per_band, dtype=float))
+        photons = images * flux[None, :, None, None]
         return self._grouped(np.stack([self.detector.expected_counts(p) for p in photons]))
 
     def _grouped(self, frames: np.ndarray) -> np.ndarray:
@@ -232,17 +249,9 @@ class PolychromaticSensor:
             the whole matrix has.
         """
         columns = []
-        eye = np.eye(n_modes)
-        first, stop = (0, n_modes) if modes is None else modes
-        for lo in range(first, stop, batch):
-            hi = min(lo + batch, stop)
-            opds = np.stack(
-                [modes_opd(sign * amplitude_nm * eye[m]) for m in range(lo, hi) for sign in (1, -1)]
-            )
-            slopes = self.slopes_from_frames(self.expected_frames(opds, self.calibration_photons))
-            columns.append((slopes[0::2] - slopes[1::2]).T / (2.0 * amplitude_nm))
-            if progress is not None:
-                progress(hi, n_modes)
+        for opds in _pushpull_batches(modes_opd, n_modes, amplitude_nm, batch, progress, modes):
+            frames = self.expected_frames(opds, self.calibration_photons)
+            columns.append(_pushpull_columns(self.slopes_from_frames(frames), amplitude_nm))
         return np.concatenate(columns, axis=1)
 
     def slope_noise_variance(self) -> np.ndarray:
@@ -254,6 +263,73 @@ class PolychromaticSensor:
         reduce = self.reduction.reduce
         variance = reduce(self.detector.count_variance(self.reference_frames))
         return self.signals.noise_variance(reduce(self.reference_frames), variance).reshape(-1)
+
+
+def interaction_matrices(
+    sensors: list[PolychromaticSensor],
+    modes_opd: Callable[[np.ndarray], np.ndarray],
+    n_modes: int,
+    amplitude_nm: float,
+    batch: int = 16,
+    progress: ProgressCallback | None = None,
+    modes: tuple[int, int] | None = None,
+) -> list[np.ndarray]:
+    """The interaction matrices of several sensors behind one optics, from one optics pass.
+
+    The costly part of a calibration is the optics (the channels' images of every push
+    and pull); what differs between an MKID at several energy resolutions, a CCD and
+    their band reductions acts on those images afterwards. Each matrix is the one
+    :meth:`PolychromaticSensor.interaction_matrix` gives for its sensor alone, bit for
+    bit (same batches, same operations).
+
+    Parameters
+    ----------
+    sensors : list of PolychromaticSensor
+        Sharing one ``optics`` object, none with dead time through the modulation
+        (:attr:`PolychromaticSensor.images_suffice`).
+    modes_opd, n_modes, amplitude_nm, batch, progress, modes
+        As :meth:`PolychromaticSensor.interaction_matrix`.
+
+    Raises
+    ------
+    ValueError
+        For sensors behind different optics, or one whose frames the images do not fix.
+    """
+    if not sensors:
+        return []
+    optics = sensors[0].optics
+    if any(s.optics is not optics for s in sensors):
+        raise ValueError("interaction_matrices: the sensors must share one optics object")
+    if not all(s.images_suffice for s in sensors):
+        raise ValueError(
+            "interaction_matrices: a detector with dead time sees the light point by point "
+            "through the modulation; calibrate such a sensor on its own"
+        )
+    columns: list[list[np.ndarray]] = [[] for _ in sensors]
+    for opds in _pushpull_batches(modes_opd, n_modes, amplitude_nm, batch, progress, modes):
+        images = sensors[0]._images(opds)
+        for sensor, out in zip(sensors, columns, strict=True):
+            frames = sensor.frames_from_images(images, sensor.calibration_photons)
+            out.append(_pushpull_columns(sensor.slopes_from_frames(frames), amplitude_nm))
+    return [np.concatenate(c, axis=1) for c in columns]
+
+
+def _pushpull_batches(modes_opd, n_modes, amplitude_nm, batch, progress, modes):
+    """OPD stacks (push, pull, push, pull, ...) of ``batch`` modes at a time."""
+    eye = np.eye(n_modes)
+    first, stop = (0, n_modes) if modes is None else modes
+    for lo in range(first, stop, batch):
+        hi = min(lo + batch, stop)
+        yield np.stack(
+            [modes_opd(sign * amplitude_nm * eye[m]) for m in range(lo, hi) for sign in (1, -1)]
+        )
+        if progress is not None:
+            progress(hi, n_modes)
+
+
+def _pushpull_columns(slopes: np.ndarray, amplitude_nm: float) -> np.ndarray:
+    """(n_slopes, modes) slopes per nm from interleaved push and pull slopes."""
+    return (slopes[0::2] - slopes[1::2]).T / (2.0 * amplitude_nm)
 
 
 class _ModulatedDetection:

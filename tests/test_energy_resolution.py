@@ -1,0 +1,106 @@
+"""The energy-resolution study: definition checks, the noise-equivalent magnitude gain
+and the closed-loop magnitude read-off."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import yaml
+
+from soapy_pwfs.analysis.energy_resolution import (
+    load_study,
+    magnitude_at_strehl,
+    noise_table,
+    variant_overrides,
+)
+from soapy_pwfs.errors import ConfigError
+from tests.helpers import small
+
+BASE_WFS = {
+    "wavelengths_nm": [975.0, 1275.0],
+    "bandwidths_nm": [300.0],
+    "spectral_samples": [2],
+    "detector_pupil_px": 16,
+    "oversampling": 2,
+    "modulation_arcsec": 0.3,
+}
+
+
+def _study(tmp_path, **changes):
+    base = small(wfs=BASE_WFS, photometry={"magnitude": 7.0, "model": "stellar"})
+    base["dm"] = {"n_modes": 20}
+    (tmp_path / "base.yaml").write_text(yaml.safe_dump(base))
+    study = {
+        "base": "base.yaml",
+        "reference": {"detector.type": "ccd", "control.scheme": "summed"},
+        "layouts": {
+            "bins2": {},
+            "bins1": {
+                "wfs.wavelengths_nm": [1125.0],
+                "wfs.bandwidths_nm": [600.0],
+                "wfs.spectral_samples": [4],
+            },
+        },
+        "resolving_powers": [5, float("inf")],
+        "schemes": ["combined"],
+        "extra": {
+            "summed_mkid": {"detector.resolving_power": float("inf"), "control.scheme": "summed"}
+        },
+        **changes,
+    }
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump(study, sort_keys=False))
+    return path
+
+
+def test_variants_are_every_binning_resolution_and_scheme(tmp_path):
+    study = load_study(_study(tmp_path))
+    labels = list(variant_overrides(study))
+    assert labels == [
+        "ccd",
+        "bins2_R5_combined",
+        "bins2_Rinf_combined",
+        "bins1_R5_combined",
+        "bins1_Rinf_combined",
+        "summed_mkid",
+    ]
+    assert math.isinf(variant_overrides(study)["bins2_Rinf_combined"]["detector.resolving_power"])
+
+
+@pytest.mark.parametrize(
+    ("changes", "key"),
+    [
+        ({"resolution": [5]}, "resolution"),
+        ({"resolving_powers": [0]}, "resolving_powers"),
+        ({"resolving_powers": ["ten"]}, "resolving_powers"),
+        ({"loops": {"variants": ["bins3_R5_combined"], "magnitudes": [10]}}, "loops.variants"),
+    ],
+)
+def test_a_bad_study_is_refused_naming_its_key(tmp_path, changes, key):
+    with pytest.raises(ConfigError) as err:
+        load_study(_study(tmp_path, **changes))
+    assert err.value.key == key
+
+
+def test_noise_gain_physics(tmp_path, monkeypatch):
+    monkeypatch.setenv("SOAPY_PWFS_CACHE", str(tmp_path / "cache"))
+    study = load_study(_study(tmp_path))
+    bright = {r["variant"]: r for r in noise_table(study, 7.0)}
+    faint = {r["variant"]: r for r in noise_table(study, 9.5)}
+    for label, row in bright.items():
+        # photon noise only: 2.5 magnitudes = 10x fewer photons = 10x the noise variance
+        assert faint[label]["noise_nm2"] / row["noise_nm2"] == pytest.approx(10.0, rel=1e-6)
+        assert faint[label]["magnitudes_gained"] == pytest.approx(row["magnitudes_gained"])
+    # an MKID whose energies are summed back into one image is the CCD
+    assert bright["summed_mkid"]["magnitudes_gained"] == pytest.approx(0.0, abs=1e-9)
+    assert bright["ccd"]["magnitudes_gained"] == 0.0
+    # energy errors move photons between bins: R changes the answer
+    assert bright["bins2_R5_combined"]["noise_nm2"] != bright["bins2_Rinf_combined"]["noise_nm2"]
+
+
+def test_magnitude_at_strehl_interpolates_between_measured_magnitudes():
+    curve = {10.0: 0.8, 12.0: 0.6, 14.0: 0.2}
+    assert magnitude_at_strehl(curve, 0.7) == pytest.approx(11.0)
+    assert magnitude_at_strehl(curve, 0.4) == pytest.approx(13.0)
+    assert math.isnan(magnitude_at_strehl(curve, 0.9))

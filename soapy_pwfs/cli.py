@@ -549,6 +549,7 @@ def cmd_energy_resolution(args) -> int:
     from soapy_pwfs.analysis.energy_resolution import (
         format_gain_table,
         load_study,
+        loop_figure,
         loop_gain_lines,
         noise_table,
         run_loops,
@@ -573,6 +574,7 @@ def cmd_energy_resolution(args) -> int:
         (out / "loop_gain.md").write_text("\n".join(lines) + "\n")
         print("\n".join(lines))
         print(f"wrote {out / 'loop_gain.md'}")
+        print(f"wrote {loop_figure(loop_rows, out / 'loop_strehl.png')}")
     return 0
 
 

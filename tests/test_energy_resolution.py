@@ -104,3 +104,38 @@ def test_magnitude_at_strehl_interpolates_between_measured_magnitudes():
     assert magnitude_at_strehl(curve, 0.7) == pytest.approx(11.0)
     assert magnitude_at_strehl(curve, 0.4) == pytest.approx(13.0)
     assert math.isnan(magnitude_at_strehl(curve, 0.9))
+
+
+def test_closed_loop_gain_reads_a_shifted_curve_as_its_shift():
+    from soapy_pwfs.analysis.energy_resolution import loop_gain_lines, strehl_curves
+
+    def strehl(mag):  # linear: the read-off (linear between magnitudes) is then exact
+        return 0.8 - 0.1 * (mag - 15.0)
+
+    rows = []
+    for mag in (15.0, 16.0, 17.0, 18.0):
+        for seed, wobble in ((1, 0.002), (2, -0.002)):
+            rows.append(
+                {
+                    "variant": "ccd",
+                    "photometry.magnitude": mag,
+                    "seed": seed,
+                    "long_exposure_strehl": strehl(mag) + wobble,
+                }
+            )
+            rows.append(
+                {
+                    "variant": "mkid",
+                    "photometry.magnitude": mag,
+                    "seed": seed,
+                    "long_exposure_strehl": strehl(mag - 0.5) + wobble,
+                }
+            )
+    curves = strehl_curves(rows)
+    assert curves["ccd"][16.0] == pytest.approx(strehl(16.0))  # the mean over seeds
+    table = loop_gain_lines(rows)
+    mkid = next(line for line in table if line.startswith("| mkid"))
+    gains = [float(cell) for cell in mkid.strip("|").split("|")[5:9]]
+    # a curve 0.5 magnitudes fainter reads +0.5 where it is measured on both sides
+    assert gains[:3] == pytest.approx([0.5, 0.5, 0.5], abs=0.006)
+    assert math.isnan(gains[3])  # the CCD's Strehl at 18 is beyond the measured curve

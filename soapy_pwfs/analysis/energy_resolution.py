@@ -324,7 +324,8 @@ def strehl_curves(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[float, fl
     sums: dict[str, dict[float, list[float]]] = {}
     for row in rows:
         mag = float(row["photometry.magnitude"])
-        sums.setdefault(row["variant"], {}).setdefault(mag, []).append(float(row["strehl"]))
+        strehl = float(row["long_exposure_strehl"])
+        sums.setdefault(row["variant"], {}).setdefault(mag, []).append(strehl)
     return {v: {m: float(np.mean(s)) for m, s in sorted(c.items())} for v, c in sums.items()}
 
 
@@ -361,3 +362,26 @@ def loop_gain_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
         )
         lines.append(f"| {variant} | {strehls} | {gains} |")
     return lines
+
+
+def loop_figure(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
+    """Closed-loop Strehl against magnitude, one curve per variant."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for variant, curve in strehl_curves(rows).items():
+        mags = sorted(curve)
+        style = "k-o" if variant == REFERENCE else "-o"
+        ax.plot(mags, [curve[m] for m in mags], style, label=variant, ms=4)
+    ax.set_xlabel("guide-star magnitude (zero-colour star)")
+    ax.set_ylabel("long-exposure Strehl at the science wavelength")
+    ax.set_title("450-1800 nm pyramid: broadband CCD against MKID energy bins")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -547,6 +547,7 @@ def cmd_energy_resolution(args) -> int:
     """Noise-equivalent magnitudes an MKID's energy bins gain over a broadband CCD
     (and, with --loops, the closed loops that check them)."""
     from soapy_pwfs.analysis.energy_resolution import (
+        check_study,
         format_gain_table,
         load_study,
         loop_figure,
@@ -557,6 +558,7 @@ def cmd_energy_resolution(args) -> int:
     )
 
     study = load_study(args.study)
+    check_study(study, args.magnitude, args.loops)
     out = Path(args.out)
     preflight.check_output_dir(out)
 

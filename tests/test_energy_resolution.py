@@ -9,6 +9,7 @@ import pytest
 import yaml
 
 from soapy_pwfs.analysis.energy_resolution import (
+    check_study,
     load_study,
     magnitude_at_strehl,
     noise_table,
@@ -75,6 +76,7 @@ def test_variants_are_every_binning_resolution_and_scheme(tmp_path):
         ({"resolving_powers": [0]}, "resolving_powers"),
         ({"resolving_powers": ["ten"]}, "resolving_powers"),
         ({"loops": {"variants": ["bins3_R5_combined"], "magnitudes": [10]}}, "loops.variants"),
+        ({"loops": {"variants": ["ccd"]}}, "loops"),
     ],
 )
 def test_a_bad_study_is_refused_naming_its_key(tmp_path, changes, key):
@@ -139,3 +141,14 @@ def test_closed_loop_gain_reads_a_shifted_curve_as_its_shift():
     # a curve 0.5 magnitudes fainter reads +0.5 where it is measured on both sides
     assert gains[:3] == pytest.approx([0.5, 0.5, 0.5], abs=0.006)
     assert math.isnan(gains[3])  # the CCD's Strehl at 18 is beyond the measured curve
+
+
+def test_every_loop_configuration_is_checked_before_any_work(tmp_path):
+    study = load_study(_study(tmp_path, loops={"variants": ["ccd"], "magnitudes": [8, 99]}))
+    check_study(study, 7.0)  # the noise table alone is fine
+    with pytest.raises(ConfigError) as err:
+        check_study(study, 7.0, loops=True)
+    assert err.value.key == "photometry.magnitude"
+    with pytest.raises(ConfigError) as err:
+        check_study(load_study(_study(tmp_path)), 7.0, loops=True)
+    assert err.value.key == "loops"

@@ -106,6 +106,8 @@ def load_study(path: str | Path) -> EnergyResolutionStudy:
         loops=dict(data.get("loops") or {}),
     )
     labels = variant_overrides(study)
+    if study.loops and not (study.loops.get("variants") and study.loops.get("magnitudes")):
+        raise ConfigError("loops", "needs variants and magnitudes (or leave the section out)")
     for label in study.loops.get("variants", []):
         if label not in labels:
             raise ConfigError(
@@ -160,6 +162,19 @@ def variant_configs(
         data["name"] = f"{data.get('name', 'study')}_{label}"
         configs[label] = plan_from_dict(data).config
     return configs
+
+
+def check_study(study: EnergyResolutionStudy, magnitude: float, loops: bool = False) -> None:
+    """Resolve every configuration the study will run (the noise table's, and the
+    closed loops' at each of their magnitudes), so that a bad key or value is refused
+    before any calibration."""
+    variant_configs(study, magnitude)
+    if not loops:
+        return
+    if not study.loops:
+        raise ConfigError("loops", "is missing from the study: --loops needs it")
+    for mag in study.loops["magnitudes"]:
+        variant_configs(study, float(mag))
 
 
 def modal_noise_nm2(config: SimulationConfig, cache_dir: Path | None = None) -> dict[str, float]:

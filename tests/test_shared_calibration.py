@@ -112,3 +112,36 @@ def test_a_sweep_over_energy_resolutions_calibrates_its_optics_once(tmp_path, mo
     )
     assert len(rows) == 3
     assert sum("one optics pass for 3 configurations" in line for line in lines) == 1
+
+
+def test_all_channel_normalisation_divides_each_bin_by_the_whole_frame(tmp_path):
+    """``wfs.normalisation: all_channels``: the same slopes as global on the mean
+    frames (so the same calibration), each bin normalised by all bins' photons."""
+    from soapy_pwfs.optics.slopes import SlopeComputer
+
+    base = build(_config(detector={"resolving_power": float("inf")}), cache_dir=tmp_path)
+    geometry, valid = base.sensor.signals.geometry, base.sensor.signals.valid
+    frames = base.sensor.reference_frames  # (bin, y, x), the two bins' mean counts
+    glob, every = SlopeComputer(geometry, valid), SlopeComputer(geometry, valid, "all_channels")
+    glob.set_reference(frames)
+    every.set_reference(frames)
+    rng = np.random.default_rng(3)
+    aberrated = base.sensor.expected_frames(rng.normal(0, 30, (1, 32, 32)) * base.pupil)[0]
+    np.testing.assert_allclose(every(aberrated), glob(aberrated), rtol=0.02, atol=1e-9)
+    # a bin that lost half its photons keeps its slopes under the global normalisation
+    # (it divides by its own flux) but halves them under all_channels, whose
+    # normaliser is the whole frame's flux times the bin's reference share
+    dimmed = frames.copy()  # the reference frames: their bins hold the reference shares
+    dimmed[1] *= 0.5
+    n = glob.n_slopes
+    np.testing.assert_allclose(glob.raw(dimmed)[1], glob.raw(frames)[1], rtol=1e-9)
+    raw_every = every.raw(dimmed)[1]
+    share = every.channel_share
+    expected = every.raw(frames)[1] * 0.5 / (share[0] + 0.5 * share[1])
+    np.testing.assert_allclose(raw_every, expected, rtol=1e-9)
+    assert raw_every.shape == (n,)
+    # one channel: all_channels is global, bit for bit
+    one, one_glob = SlopeComputer(geometry, valid, "all_channels"), SlopeComputer(geometry, valid)
+    one.set_reference(frames[:1])
+    one_glob.set_reference(frames[:1])
+    assert np.array_equal(one(aberrated[:1]), one_glob(aberrated[:1]))

@@ -79,9 +79,10 @@ class PyramidWFSConfig(WFSConfig):
     )
     normalisation: str = spec(
         "global",
-        "Slope normalisation: global (mean 4-pupil flux) or local (per pixel).",
+        "Slope normalisation: global (mean 4-pupil flux), local (per pixel) or "
+        "all_channels (each energy bin by the flux of all bins times its share).",
         "",
-        choices=("global", "local"),
+        choices=("global", "local", "all_channels"),
     )
     valid_threshold: float = spec(
         0.5, "Minimum illuminated fraction of a detector pixel to use it.", "", gt=0, le=1

@@ -7,7 +7,11 @@ The paper's estimator (Ragazzoni 1996):
 with I1 the pupil fed by the face (+x, +y), I2 (+x, -y), I3 (-x, +y), I4 (-x, -y).
 ``normalisation="global"`` divides by the mean four-pupil sum over valid pixels of the
 same frame (OOPAO, SPECULA and the paper's "Sigma I"); ``"local"`` divides each pixel by
-its own four-pupil sum (HCIPy, the original Ragazzoni/Verinaud definition). Reference
+its own four-pupil sum (HCIPy, the original Ragazzoni/Verinaud definition);
+``"all_channels"`` divides each channel (energy bin) by the mean four-pupil sum of *all*
+channels times the channel's share of it at the reference, so a bin with few photons
+is normalised by the many photons of the whole frame (for one channel it is
+``"global"``). Reference
 slopes (flat wavefront) are subtracted where the frame holds counts; where it holds
 none the slope is 0 (no measurement).
 """
@@ -21,7 +25,10 @@ import numpy as np
 from soapy_pwfs.errors import ParameterError
 from soapy_pwfs.optics.geometry import PyramidGeometry, bin_image
 
-Normalisation = Literal["global", "local"]
+Normalisation = Literal["global", "local", "all_channels"]
+
+#: The normalisations :class:`SlopeComputer` offers.
+NORMALISATIONS = ("global", "local", "all_channels")
 
 #: (sign_x, sign_y) of the pyramid face feeding I1..I4.
 FACE_SIGNS = ((1, 1), (1, -1), (-1, 1), (-1, -1))
@@ -100,7 +107,8 @@ class SlopeComputer:
     geometry : PyramidGeometry
     valid : numpy.ndarray
         (n_det, n_det) bool valid-pixel map.
-    normalisation : {"global", "local"}
+    normalisation : {"global", "local", "all_channels"}
+        ``all_channels`` needs frames with a channel axis, (..., channel, y, x).
 
     Notes
     -----
@@ -110,9 +118,9 @@ class SlopeComputer:
     def __init__(
         self, geometry: PyramidGeometry, valid: np.ndarray, normalisation: Normalisation = "global"
     ) -> None:
-        if normalisation not in ("global", "local"):
+        if normalisation not in NORMALISATIONS:
             raise ParameterError(
-                "normalisation", f"must be 'global' or 'local' (got {normalisation!r})"
+                "normalisation", f"must be one of {list(NORMALISATIONS)} (got {normalisation!r})"
             )
         if not np.any(valid):
             raise ParameterError("valid", "no valid pixel: check the pupil and valid_threshold")
@@ -120,6 +128,8 @@ class SlopeComputer:
         self.valid = np.asarray(valid, dtype=bool)
         self.normalisation = normalisation
         self.reference = np.zeros(2 * int(self.valid.sum()))
+        #: Each channel's share of the all-channel flux at the reference (all_channels).
+        self.channel_share: np.ndarray | None = None
         self._index = np.flatnonzero(self.valid)
         rows, cols = np.divmod(self._index, self.valid.shape[1])
         self._rows, self._cols = rows, cols
@@ -141,10 +151,7 @@ class SlopeComputer:
         total = i1 + i2 + i3 + i4
         sx = (i1 + i2) - (i3 + i4)
         sy = (i1 + i3) - (i2 + i4)
-        if self.normalisation == "global":
-            norm = total.mean(axis=-1, keepdims=True)
-        else:
-            norm = total
+        norm = self._norm(total)
         # An empty frame (no photon at all) carries no information: slopes 0, not NaN.
         safe = np.where(norm > 0, norm, 1.0)
         sx = np.where(norm > 0, sx / safe, 0.0)
@@ -152,8 +159,26 @@ class SlopeComputer:
         signal = np.broadcast_to(norm > 0, sx.shape)
         return np.concatenate([sx, sy], axis=-1), np.concatenate([signal, signal], axis=-1)
 
+    def _norm(self, total: np.ndarray) -> np.ndarray:
+        """The normalising count of each slope from the four-pupil sums (..., n_valid)."""
+        if self.normalisation == "local":
+            return total
+        mean = total.mean(axis=-1, keepdims=True)  # (..., channel, 1)
+        if self.normalisation == "global":
+            return mean
+        if total.ndim < 2 or self.channel_share is None:
+            raise ParameterError(
+                "normalisation",
+                "all_channels needs (channel, y, x) frames and a reference (set_reference)",
+            )
+        return mean.sum(axis=-2, keepdims=True) * self.channel_share[:, None]
+
     def set_reference(self, frame: np.ndarray) -> None:
         """Take the slopes of ``frame`` (a flat-wavefront frame) as the zero point."""
+        if self.normalisation == "all_channels":
+            quads = quadrant_images(np.asarray(frame, dtype=float), self.geometry)
+            means = quads[..., self._rows, self._cols].sum(axis=-2).mean(axis=-1)
+            self.channel_share = means / means.sum()
         self.reference = self.raw(frame)
 
     def __call__(self, frames: np.ndarray) -> np.ndarray:
@@ -190,7 +215,9 @@ class SlopeComputer:
         total = total[..., self.valid].sum(axis=-2)  # (channel, n_valid)
         variance = quadrant_images(np.asarray(count_variance, dtype=float), self.geometry)
         variance = variance[..., self.valid].sum(axis=-2)
-        norm = total.mean(axis=-1, keepdims=True) if self.normalisation == "global" else total
+        # all_channels: at the mean frames its normalising count is the channel's own
+        # mean (the shares are the reference's), as for global
+        norm = total if self.normalisation == "local" else total.mean(axis=-1, keepdims=True)
         var = np.maximum(variance, 1e-12) / np.maximum(norm, 1e-12) ** 2
         return np.concatenate([var, var], axis=-1)
 

@@ -553,9 +553,9 @@ def cmd_energy_resolution(args) -> int:
         loop_figure,
         loop_gain_lines,
         noise_table,
-        run_loops,
         write_noise_table,
     )
+    from soapy_pwfs.experiments.energy_resolution_loops import run_loops
 
     study = load_study(args.study)
     check_study(study, args.magnitude, args.loops)

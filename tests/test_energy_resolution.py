@@ -152,3 +152,19 @@ def test_every_loop_configuration_is_checked_before_any_work(tmp_path):
     with pytest.raises(ConfigError) as err:
         check_study(load_study(_study(tmp_path)), 7.0, loops=True)
     assert err.value.key == "loops"
+
+
+def test_study_loops_run_as_a_sweep_labelled_by_variant(tmp_path, monkeypatch):
+    from soapy_pwfs.analysis.energy_resolution import loop_gain_lines, strehl_curves
+    from soapy_pwfs.experiments.energy_resolution_loops import run_loops
+
+    monkeypatch.setenv("SOAPY_PWFS_CACHE", str(tmp_path / "cache"))
+    loops = {"variants": ["ccd", "bins2_R5_combined"], "magnitudes": [7, 9], "frames": 8}
+    study = load_study(_study(tmp_path, loops=loops))
+    rows = run_loops(study, tmp_path / "loops")
+    curves = strehl_curves(rows)
+    assert set(curves) == {"ccd", "bins2_R5_combined"}
+    assert all(set(c) == {7.0, 9.0} for c in curves.values())
+    assert all(0.0 < s <= 1.0 for c in curves.values() for s in c.values())
+    lines = loop_gain_lines(rows)
+    assert lines[2].startswith("| ccd |") and "+0.00" in lines[2]

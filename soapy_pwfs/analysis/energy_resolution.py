@@ -15,7 +15,8 @@ flux where the CCD's is ``sigma2_ccd`` reaches the CCD's noise with
 magnitudes fainter. The noise variance is the photon noise of the flat-wavefront frames
 propagated through the variant's own control matrix (its band confusion, QE and scheme),
 summed over the corrected modes. Closed loops of selected variants check it (the
-``loops`` section; ``soapy_pwfs energy-resolution ... --loops``).
+``loops`` section; ``soapy_pwfs energy-resolution ... --loops``, run by
+:mod:`soapy_pwfs.experiments.energy_resolution_loops`).
 """
 
 from __future__ import annotations
@@ -303,35 +304,6 @@ def _gain_figure(rows, study: EnergyResolutionStudy, path: Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
-
-
-def run_loops(
-    study: EnergyResolutionStudy,
-    out_dir: Path,
-    report: Report | None = None,
-    store: Path | None = None,
-    scheduler: str = "serial",
-) -> list[dict]:
-    """Closed loops of the ``loops`` variants over ``loops.magnitudes`` (a resumable
-    sweep in ``out_dir``; the shared calibration is the sweep's own)."""
-    from soapy_pwfs.experiments.sweep import run_sweep
-
-    loops = study.loops
-    if not loops.get("variants") or not loops.get("magnitudes"):
-        raise ConfigError("loops", "needs variants and magnitudes to run closed loops")
-    labels = variant_overrides(study)
-    return run_sweep(
-        study.base,
-        {"photometry.magnitude": list(loops["magnitudes"])},
-        seeds=int(loops.get("seeds", 1)),
-        out_dir=out_dir,
-        frames=loops.get("frames"),
-        variants={label: labels[label] for label in loops["variants"]},
-        progress=report,
-        overrides=study.overrides,
-        store=store,
-        scheduler=scheduler,
-    )
 
 
 def strehl_curves(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[float, float]]:

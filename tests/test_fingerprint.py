@@ -80,3 +80,20 @@ def test_a_key_without_since_would_orphan_the_store():
     # what the mechanism prevents: the same key without ``since`` changes every hash
     config = load_config(ROOT / "conf" / "pwfs_1700.yaml")
     assert fingerprint(_with_new_control_key(config, "fixed", since=None)) != fingerprint(config)
+
+
+def test_a_partial_model_revision_renews_only_the_configurations_that_use_it():
+    from soapy_pwfs.experiments.sweep_point import partial_revisions
+
+    plain = load_config(ROOT / "conf" / "mkid_500_1700.yaml")  # equal model, no samples
+    assert partial_revisions(plain) == {}
+    broadband = load_config(ROOT / "conf" / "mkid_broadband.yaml")  # stellar, sampled
+    assert partial_revisions(broadband) == {"stellar_band_integral": 1, "sample_points": 1}
+    # the committed energy-resolution runs were made by the revised model
+    for store in sorted((ROOT / "results" / "energy_resolution").glob("*store")):
+        rows = [json.loads(p.read_text()) for p in sorted(store.glob("*.json"))]
+        assert rows, store
+        for row in rows:
+            config = config_from_dict(row["config"])
+            assert partial_revisions(config), row["fingerprint"]
+            assert fingerprint(config) == row["fingerprint"], row["fingerprint"]

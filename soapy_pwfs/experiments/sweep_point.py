@@ -38,13 +38,36 @@ __all__ = ["MODEL_REVISION", "HalfExposures", "fingerprint", "run_point"]
 MODEL_REVISION = 0
 
 
+def partial_revisions(config) -> dict[str, int]:
+    """Model changes that alter only some configurations' results, by the part they
+    touch: a configuration that uses the part gets a new fingerprint (its stored runs
+    read as stale), every other keeps its own (a campaign that never used the part is
+    not recomputed for nothing).
+
+    - ``stellar_band_integral``: ``photometry.model: stellar`` band photons integrated
+      over the band (before: centre density x width).
+    - ``sample_points``: wavelength samples (``wfs.spectral_samples`` > 1) propagate
+      the modulation points of their own radius (before: their band centre's count).
+    """
+    revisions = {}
+    if getattr(config.photometry, "model", None) == "stellar":
+        revisions["stellar_band_integral"] = 1
+    samples = getattr(config.wfs, "spectral_samples", None)
+    if samples is not None and max(np.atleast_1d(samples)) > 1:
+        revisions["sample_points"] = 1
+    return revisions
+
+
 def fingerprint(config) -> str:
     """Hash of everything that determines a point's result: resolved configuration
     (its canonical form, :func:`~soapy_pwfs.config.loader.fingerprint_dict`), package
-    version and :data:`MODEL_REVISION`."""
+    version, :data:`MODEL_REVISION` and the :func:`partial_revisions` it uses."""
     payload = {"config": fingerprint_dict(config), "version": __version__}
     if MODEL_REVISION:
         payload["model_revision"] = MODEL_REVISION
+    revisions = partial_revisions(config)
+    if revisions:
+        payload["model_revisions"] = revisions
     return hash_inputs(payload)
 
 

@@ -252,9 +252,11 @@ def _run_checked_sweep(
         report(f"sweep: recomputing {len(ids)} point(s) whose settings changed: {why}")
     rows = [done[p.point_id] for p in points if p.point_id in done]
 
-    if todo and scheduler in ("serial", "processes", "dask"):  # workers share this cache
+    if todo and scheduler in ("serial", "dask"):  # a local Dask cluster shares this cache
         # configurations that differ only in how they read the light (detector, energy
-        # resolution, binning, reduction) share one optics pass of calibration
+        # resolution, binning, reduction) share one optics pass of calibration. Not
+        # before the `processes` pool: it forks this process, and a fork of a process
+        # holding FFTW/BLAS threads can inherit a held lock (its points calibrate alone)
         calibrate_together([configs[p.point_id] for p in todo], report=report, min_group=2)
     clock = _Eta(len(todo))
 

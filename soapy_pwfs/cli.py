@@ -556,6 +556,7 @@ def cmd_energy_resolution(args) -> int:
         write_noise_table,
     )
     from soapy_pwfs.experiments.energy_resolution_loops import run_loops
+    from soapy_pwfs.experiments.records import write_row
 
     study = load_study(args.study)
     check_study(study, args.magnitude, args.loops)
@@ -566,7 +567,7 @@ def cmd_energy_resolution(args) -> int:
         print(line, file=sys.stderr)
 
     rows = noise_table(study, args.magnitude, report=report)
-    for path in write_noise_table(rows, study, out, args.magnitude):
+    for path in write_noise_table(rows, study, out, args.magnitude, write_row):
         print(f"wrote {path}")
     print("\n".join(format_gain_table(rows, study)))
     if args.loops:

@@ -99,6 +99,17 @@ def test_noise_gain_physics(tmp_path, monkeypatch):
     assert bright["ccd"]["magnitudes_gained"] == 0.0
     # energy errors move photons between bins: R changes the answer
     assert bright["bins2_R5_combined"]["noise_nm2"] != bright["bins2_Rinf_combined"]["noise_nm2"]
+    # the table the command writes carries an integrity record that catches an edit
+    import json
+
+    from soapy_pwfs.analysis.energy_resolution import write_noise_table
+    from soapy_pwfs.experiments.records import row_problem, write_row
+
+    write_noise_table(list(bright.values()), study, tmp_path / "out", 7.0, write_row)
+    stored = json.loads((tmp_path / "out" / "noise_gain.json").read_text())
+    assert row_problem(stored) is None
+    stored["rows"][1]["magnitudes_gained"] += 0.1
+    assert row_problem(stored) is not None
 
 
 def test_magnitude_at_strehl_interpolates_between_measured_magnitudes():
@@ -168,3 +179,16 @@ def test_study_loops_run_as_a_sweep_labelled_by_variant(tmp_path, monkeypatch):
     assert all(0.0 < s <= 1.0 for c in curves.values() for s in c.values())
     lines = loop_gain_lines(rows)
     assert lines[2].startswith("| ccd |") and "+0.00" in lines[2]
+
+
+def test_committed_noise_tables_are_sealed():
+    import json
+    from pathlib import Path
+
+    from soapy_pwfs.experiments.records import row_problem
+
+    root = Path(__file__).resolve().parents[1] / "results" / "energy_resolution"
+    tables = sorted(root.glob("*/noise_gain.json"))
+    assert len(tables) == 2
+    for path in tables:
+        assert row_problem(json.loads(path.read_text())) is None, path

@@ -264,9 +264,17 @@ def format_gain_table(rows: Sequence[Mapping[str, Any]], study: EnergyResolution
 
 
 def write_noise_table(
-    rows: Sequence[Mapping[str, Any]], study: EnergyResolutionStudy, out_dir: Path, magnitude: float
+    rows: Sequence[Mapping[str, Any]],
+    study: EnergyResolutionStudy,
+    out_dir: Path,
+    magnitude: float,
+    write_json: Callable[[Path, dict], None] | None = None,
 ) -> list[Path]:
-    """``noise_gain.csv``, ``noise_gain.json``, ``noise_gain.md``, ``noise_gain.png``."""
+    """``noise_gain.csv``, ``noise_gain.json``, ``noise_gain.md``, ``noise_gain.png``.
+
+    ``write_json(path, data)`` writes the JSON (the command passes the sealing writer of
+    :mod:`soapy_pwfs.experiments.records`, so the table carries an integrity record);
+    default: plain JSON."""
     out_dir.mkdir(parents=True, exist_ok=True)
     keys = list(rows[0])
     csv = out_dir / "noise_gain.csv"
@@ -274,7 +282,11 @@ def write_noise_table(
         ",".join(keys) + "\n" + "".join(",".join(str(r[k]) for k in keys) + "\n" for r in rows)
     )
     js = out_dir / "noise_gain.json"
-    js.write_text(json.dumps({"magnitude": magnitude, "rows": list(rows)}, indent=1))
+    data = {"magnitude": magnitude, "rows": list(rows)}
+    if write_json is None:
+        js.write_text(json.dumps(data, indent=1))
+    else:
+        write_json(js, data)
     md = out_dir / "noise_gain.md"
     md.write_text("\n".join(format_gain_table(rows, study)) + "\n")
     return [csv, js, md, _gain_figure(rows, study, out_dir / "noise_gain.png")]

@@ -7,6 +7,7 @@ import math
 from soapy_pwfs.assembly.plan import Plan, resolve
 from soapy_pwfs.atmosphere import r0_at_wavelength
 from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.families.protocols import EnergyResolvingMember
 
 
 def derived_quantities(plan: Plan | SimulationConfig) -> dict:
@@ -45,7 +46,7 @@ def derived_quantities(plan: Plan | SimulationConfig) -> dict:
     sci = config.science.wavelength_nm
     d = config.telescope.diameter_m
     broadband = {k: v for k, v in described.items() if k not in ("sampling", "bands")}
-    if hasattr(plan.detector, "band_confusion"):  # an energy-resolving detector
+    if isinstance(plan.detector, EnergyResolvingMember):
         broadband["band_confusion"] = plan.detector.band_confusion(plan.channels)
     return broadband | {
         "sampling": {

@@ -195,7 +195,8 @@ def summary_dict(
         ),
         "photons_per_frame_per_band": components.photons_per_band,
         "wavelengths_nm": list(cfg.wfs.wavelengths_nm),
-        "scheme": cfg.control.scheme,
+        # a pair outside the paper's schemes is named band reduction + reconstructor
+        "scheme": cfg.control.scheme or components.plan.scheme.name,
         "control": {
             "n_singular_values_removed": control.n_removed,
             "modes_removed": list(control.removed_modes),

@@ -468,10 +468,14 @@ def test_sampling_warnings_name_soapys_key():
 def test_an_nxsubaps_that_does_not_divide_pupilsize_gets_the_nearest_that_does():
     """nxSubaps 8 on pupilSize 100: 10 divides it and is nearest (before: 50 was offered),
     or a pupilSize that keeps 8."""
-    from soapy_pwfs.soapy_plugin.translation import _sampling_suggestion
+    from soapy_pwfs.errors import ConfigError
+    from soapy_pwfs.families.pyramid import PyramidMember
 
-    text = _sampling_suggestion(100, 8)
-    assert "nxSubaps: 10" in text and "pupilSize: 96" in text
+    with pytest.raises(ConfigError) as info:
+        PyramidMember.soapy_sampling(100, 8)
+    assert info.value.key == "wfs.detector_pupil_px"  # named nxSubaps by the plug-in
+    assert "nxSubaps: 10" in info.value.reason and "pupilSize: 96" in info.value.reason
+    assert PyramidMember.soapy_sampling(100, 10) == {"detector_pupil_px": 10, "oversampling": 10}
 
 
 def test_a_ccd_without_a_scheme_sums_its_bands():

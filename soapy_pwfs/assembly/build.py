@@ -26,7 +26,7 @@ from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.reconstructor import ControlMatrix
 from soapy_pwfs.dm import Mirror, ModalDM, make_kl_modes
 from soapy_pwfs.errors import ConfigError, ParameterError
-from soapy_pwfs.families.protocols import Detector, SensorOptics
+from soapy_pwfs.families.protocols import Detector, SensorOptics, modulation_points
 from soapy_pwfs.families.sensor import PolychromaticSensor, ProgressCallback
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.geometry import circular_pupil
@@ -159,7 +159,7 @@ def calibration_inputs(plan: Plan) -> dict:
         phot = config.photometry
         chromatic["spectrum"] = [phot.model, phot.temperature_k, phot.spectrum_csv]
         chromatic["sample_weights"] = np.round(plan.sampling.weights, 12).tolist()
-        chromatic["channel_points"] = list(plan.wfs.modulation_points())
+        chromatic["channel_points"] = list(modulation_points(plan.wfs))
     return json.loads(
         json.dumps(
             chromatic
@@ -448,7 +448,7 @@ def build(
         detector,
         sensor,
         dm,
-        build_atmosphere(config, plan.wfs.n_phase),
+        build_atmosphere(config, plan.wfs.n_phase, plan.turbulence_step_s),
         build_science(config, pupil),
         interaction,
         control,

@@ -16,8 +16,14 @@ import numpy as np
 from soapy_pwfs.atmosphere import r0_at_wavelength
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError
-from soapy_pwfs.families.protocols import DetectorMember, WavefrontSensorMember
+from soapy_pwfs.families.protocols import (
+    DetectorMember,
+    ModulatedSensorMember,
+    PhotonCountingMember,
+    WavefrontSensorMember,
+)
 from soapy_pwfs.families.schemes import Scheme, control_pair, scheme_key
+from soapy_pwfs.stream.builders import uses_stream
 
 #: Smallest r0(lambda) / phase pixel for any sensing band. Measured (docs/results.md,
 #: docs/model_choices.md): a loop sensing 500 nm alone at 10 cm pixels (ratio 1.2)
@@ -68,6 +74,32 @@ def check_families(config: SimulationConfig, detector: DetectorMember, scheme: S
                 "runs in the frame loop only, not on the photon stream: set it to none or "
                 "use frame_builder.type: fixed_exposure with stream: false",
             )
+
+
+def check_stream_members(
+    config: SimulationConfig, wfs: WavefrontSensorMember, detector: DetectorMember
+) -> None:
+    """Raise :class:`ConfigError` when the photon stream is asked of members that cannot
+    give it: a detector that does not date photons, a sensor without a modulation cycle
+    to cut into sub-steps (each asked by its capability,
+    :mod:`soapy_pwfs.families.protocols`)."""
+    fb = config.frame_builder
+    if not uses_stream(config):
+        return
+    if not isinstance(detector, PhotonCountingMember):
+        raise ConfigError(
+            "detector.type",
+            f"the photon stream (frame_builder.type: {fb.type}) needs a detector that dates "
+            f"each photon (detector.type: {config.detector.type} does not): set "
+            "detector.type: mkid or frame_builder.type: fixed_exposure with stream: false",
+        )
+    detector.check_photon_stream()
+    if not isinstance(wfs, ModulatedSensorMember):
+        raise ConfigError(
+            "frame_builder.type",
+            f"the photon stream cuts a modulation cycle into sub-steps; wfs.type: "
+            f"{config.wfs.type} has none: use frame_builder.type: fixed_exposure",
+        )
 
 
 def check_modal_gains(config: SimulationConfig) -> None:

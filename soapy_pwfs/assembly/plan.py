@@ -23,6 +23,7 @@ from soapy_pwfs.assembly.checks import (
     check_families,
     check_modal_gains,
     check_modes,
+    check_stream_members,
     flux_warnings,
     modal_gain_warnings,
     sampling_warnings,
@@ -45,7 +46,7 @@ from soapy_pwfs.config.checks import band_widths_nm
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.detectors.energy import SpectralChannels
 from soapy_pwfs.families import detector_member, wfs_member
-from soapy_pwfs.families.protocols import DetectorMember, WavefrontSensorMember
+from soapy_pwfs.families.protocols import DetectorMember, WavefrontSensorMember, modulation_points
 from soapy_pwfs.families.schemes import Scheme, control_scheme
 from soapy_pwfs.optics.spectral import SpectralSampling
 from soapy_pwfs.stream.builders import frame_builder_warnings, uses_stream, validate_frame_builder
@@ -119,6 +120,15 @@ class Plan:
         """True when the loop's frames come from the MKID photon stream."""
         return uses_stream(self.config)
 
+    @property
+    def turbulence_step_s(self) -> float:
+        """Time between reads of the turbulence, s: a frame, or a sub-step of the
+        modulation cycle when the photon stream reads it every sub-step."""
+        fb = self.config.frame_builder
+        if self.uses_stream and fb.turbulence_update == "substep":
+            return self.frame_time_s / fb.n_substeps
+        return self.frame_time_s
+
 
 def resolve(config: SimulationConfig) -> Plan:
     """Check a configuration across its sections and compute what it implies.
@@ -134,7 +144,8 @@ def resolve(config: SimulationConfig) -> Plan:
     check_families(config, detector, scheme)
     check_modes(config, wfs.n_phase)
     check_modal_gains(config)
-    validate_frame_builder(config, wfs.modulation_points())
+    check_stream_members(config, wfs, detector)
+    validate_frame_builder(config, modulation_points(wfs))
     groups = band_groups(config, detector)
     table = source_spectrum_table(config)
     photons = photons_per_band(config, table)

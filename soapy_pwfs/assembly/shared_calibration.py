@@ -34,6 +34,7 @@ from soapy_pwfs.assembly.build import (
 from soapy_pwfs.assembly.plan import Plan, resolve
 from soapy_pwfs.cache import DiskCache, hash_inputs
 from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.families.protocols import modulation_points
 from soapy_pwfs.families.sensor import PolychromaticSensor, interaction_matrices
 
 Report = Callable[[str], None]
@@ -82,7 +83,7 @@ def optics_key(plan: Plan) -> str:
                     "wfs": wfs,
                     "channels_nm": channels,
                     "channel_widths_nm": widths,
-                    "points": list(plan.wfs.modulation_points() or ()),
+                    "points": list(modulation_points(plan.wfs) or ()),
                     "dm": _dm_key(config),
                 },
                 default=str,

@@ -12,15 +12,19 @@ member's settings dataclass to read a family section; the members themselves liv
 above it (:mod:`soapy_pwfs.families`) and are imported by name, on first use, so that
 nothing here imports upwards.
 
-Adding a member is one module with a ``@REGISTRY.register("name")`` class, plus its
-module name in :data:`BUILTIN_MEMBERS` (a package member) or an import of the module
-(a plug-in or a test): nothing else in the package changes.
+Adding a member is one module with a ``@REGISTRY.register("name")`` class, declared as
+an entry point of the group :data:`ENTRY_POINT_GROUP` (``soapy_pwfs.members``) by the
+distribution that ships it: the package's own members are declared so in its
+``pyproject.toml`` (and listed in :data:`BUILTIN_MEMBERS`, which a source tree run
+without its metadata still finds); another package's members are found the same way,
+with no edit of this one (docs/design.md, "Adding a member").
 """
 
 from __future__ import annotations
 
 import difflib
 import importlib
+import importlib.metadata
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any, TypeVar
@@ -42,13 +46,30 @@ BUILTIN_MEMBERS = (
     "soapy_pwfs.families.reconstructors",
 )
 
+#: The entry-point group through which a distribution declares member modules.
+ENTRY_POINT_GROUP = "soapy_pwfs.members"
+
 _loaded = False
 # Reentrant: a member's import may itself ask for the registries.
 _loading = threading.RLock()
+#: Entry points whose import failed: name -> why (named when a configuration asks
+#: for a member that is not registered).
+_failed: dict[str, str] = {}
+
+
+def member_entry_points() -> list[importlib.metadata.EntryPoint]:
+    """The installed entry points of :data:`ENTRY_POINT_GROUP`, sorted by name (the
+    registration order, hence ``info``'s, does not depend on the file system)."""
+    return sorted(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda ep: ep.name)
 
 
 def load_builtin_members() -> None:
-    """Import the package's own members once (each registers itself on import)."""
+    """Import every member module once: the package's own, then each declared by an
+    installed distribution's entry point (each registers itself on import).
+
+    A third-party module that fails to import is recorded, not raised: runs that do not
+    name its members go on, and a configuration that names one is told why it is absent.
+    """
     global _loaded
     if _loaded:
         return
@@ -57,7 +78,20 @@ def load_builtin_members() -> None:
             return
         for name in BUILTIN_MEMBERS:
             importlib.import_module(name)
+        for entry in member_entry_points():
+            if entry.value in BUILTIN_MEMBERS:
+                continue
+            try:
+                entry.load()
+            except Exception as exc:  # any error of foreign code: reported on use
+                _failed[entry.name] = f"{entry.value}: {type(exc).__name__}: {exc}"
         _loaded = True
+
+
+def failed_entry_points() -> dict[str, str]:
+    """Entry points of :data:`ENTRY_POINT_GROUP` whose import failed, with why."""
+    load_builtin_members()
+    return dict(_failed)
 
 
 class Registry:
@@ -71,17 +105,23 @@ class Registry:
         The YAML key that names a member (``detector.type``).
     """
 
-    def __init__(self, family: str, key: str) -> None:
+    def __init__(self, family: str, key: str, soapy_prefix: str = "") -> None:
         self.family = family
         self.key = key
+        #: Put before a member's CamelCase name inside Soapy (where Soapy's own classes
+        #: of the family could share it).
+        self.soapy_prefix = soapy_prefix
         self._members: dict[str, type] = {}
         self._builtin: set[str] = set()
+        self._soapy_names: dict[str, str] = {}
 
-    def register(self, name: str) -> Callable[[T], T]:
+    def register(self, name: str, soapy: str | None = None) -> Callable[[T], T]:
         """Class decorator: make ``cls`` the member called ``name``.
 
         The class gets ``type_name = name``; a ``Config`` dataclass attribute, where
         the family has one, is told its member name (for foreign-key messages).
+        ``soapy``: the class name the Soapy plug-in gives it inside Soapy (default
+        :meth:`soapy_name`'s rule).
         """
 
         def decorate(cls: T) -> T:
@@ -93,6 +133,8 @@ class Registry:
                 config_cls.member_registry = self
                 config_cls.member_name = name
             self._members[name] = cls
+            if soapy is not None:
+                self._soapy_names[name] = soapy
             if cls.__module__ in BUILTIN_MEMBERS:
                 self._builtin.add(name)
             return cls
@@ -103,6 +145,15 @@ class Registry:
         """Remove a member (tests that register a temporary one)."""
         self._members.pop(name, None)
         self._builtin.discard(name)
+        self._soapy_names.pop(name, None)
+
+    def soapy_name(self, name: str) -> str:
+        """The class name of member ``name`` inside Soapy: the one it registered with,
+        else its name in CamelCase (``toy_phase_contrast`` -> ``ToyPhaseContrast``)
+        after the family's :attr:`soapy_prefix`."""
+        if name in self._soapy_names:
+            return self._soapy_names[name]
+        return self.soapy_prefix + "".join(part.capitalize() for part in name.split("_"))
 
     def names(self, builtin_only: bool = False) -> tuple[str, ...]:
         """Registered member names, in registration order."""
@@ -125,13 +176,17 @@ class Registry:
         choices = list(self._members)
         close = difflib.get_close_matches(str(name), choices, n=1)
         hint = f"; did you mean '{close[0]}'?" if close else ""
+        if _failed:
+            hint += "; entry points that failed to import: " + "; ".join(
+                f"{n} ({why})" for n, why in sorted(_failed.items())
+            )
         raise ConfigError(key or self.key, f"must be one of {choices} (got {name!r}){hint}")
 
 
 WAVEFRONT_SENSORS = Registry("wavefront sensor", "wfs.type")
 DETECTORS = Registry("detector", "detector.type")
 BAND_REDUCTIONS = Registry("band reduction", "control.band_reduction")
-RECONSTRUCTORS = Registry("reconstructor", "control.reconstructor")
+RECONSTRUCTORS = Registry("reconstructor", "control.reconstructor", soapy_prefix="Pwfs")
 
 #: YAML family name (schema metadata ``family=`` / ``registry=``) -> registry.
 REGISTRIES = {

@@ -29,6 +29,15 @@ def spec(default: Any, doc: str, unit: str = "", **bounds: Any) -> Any:
 
     ``since=N`` (N > 1) marks a key added in schema revision N: a run that leaves it
     at ``default`` keeps the fingerprint it had before the key existed.
+
+    In a member's settings (a ``wfs`` or ``detector`` type), ``soapy="name"`` names the
+    key of a Soapy WFS entry that holds the value, and ``soapy_use`` how the Soapy
+    plug-in reads it: ``value`` (Soapy's key and value, Soapy's default when absent; the
+    default use with ``soapy``), ``when_set`` (Soapy's key, only when the Soapy
+    configuration sets it: this default otherwise) or ``derived`` (set by the plug-in
+    from Soapy's other settings; an error on this key is named on ``name``). Without
+    ``soapy`` the plug-in offers the key under its own name with this default
+    (docs/soapy.md).
     """
     meta = {"doc": doc, "unit": unit, **bounds}
     if isinstance(default, (list, tuple)) and not isinstance(default, str):
@@ -146,7 +155,12 @@ class DetectorConfig:
         "",
         registry="detector",
     )
-    photon_noise: bool = spec(True, "Draw Poisson photon noise (false: noiseless frames).")
+    photon_noise: bool = spec(
+        True,
+        "Draw Poisson photon noise (false: noiseless frames).",
+        soapy="photonNoise",
+        soapy_use="derived",  # the plug-in draws noise at read-out, as Soapy asks
+    )
     quantum_efficiency: tuple[float, ...] = spec(
         (1.0,),
         "QE, one value for all bands or one per band (with quantum_efficiency_curve: a "

@@ -57,6 +57,7 @@ from soapy_pwfs.detectors.dead_time import (
 from soapy_pwfs.detectors.energy import ResolutionScaling, SpectralChannels
 from soapy_pwfs.detectors.energy_binning import EnergyBinning
 from soapy_pwfs.detectors.photon_list import draw_photon_list
+from soapy_pwfs.detectors.photon_stream import PhotonStream
 from soapy_pwfs.detectors.pixel_defects import PixelDefects
 
 __all__ = ["MKIDDetector"]
@@ -209,7 +210,7 @@ class MKIDDetector:
 
         self.quantum_efficiency = qe = _check_quantum_efficiency(quantum_efficiency, nb)
         self.n_input_channels: int = nb if self.channels is None else self.channels.n_channels
-        self._input_qe = qe if self.channels is None else qe[self.channels.band]
+        self.input_qe = qe if self.channels is None else qe[self.channels.band]
         defects = self.pixel_defects = PixelDefects.draw(
             self.shape, pixel_yield, hot_pixel_fraction, hot_pixel_rate_hz, dark_count_rate_hz, rng
         )
@@ -247,7 +248,7 @@ class MKIDDetector:
     def _event_parts(self, photons: np.ndarray) -> _Events:
         """The mean events of constant light, with their dead-time statistics."""
         p = check_photons(photons, (self.n_input_channels, *self.shape))
-        registered = self._input_qe[:, None, None] * p
+        registered = self.input_qe[:, None, None] * p
         measured = np.tensordot(self.confusion_matrix, registered, axes=([0], [0]))
         fano = None
         if self.dead_time_s > 0.0:
@@ -405,7 +406,7 @@ class MKIDDetector:
         points, channel = check_point_photons(
             point_photons, point_channel, self.shape, self.n_input_channels
         )
-        registered = self._input_qe[channel][:, None, None] * points
+        registered = self.input_qe[channel][:, None, None] * points
         detected, fano = modulated_detected_photons(
             registered,
             channel,
@@ -453,6 +454,14 @@ class MKIDDetector:
         rng = check_rng(rng)
         return self._draw(self._event_parts(photons), rng)
 
+    def photon_stream(
+        self, sample_period_s: float = 1e-6, chunk_photons: int = 2**18
+    ) -> PhotonStream:
+        """The time-resolved read-out of this array
+        (:class:`~soapy_pwfs.detectors.photon_stream.PhotonStream`): the MKID is a
+        ``PhotonCounter`` (:mod:`soapy_pwfs.families.protocols`)."""
+        return PhotonStream(self, sample_period_s, chunk_photons)
+
     def photon_list(
         self, photons: np.ndarray, rng: np.random.Generator, t0_s: float = 0.0
     ) -> np.ndarray:
@@ -486,7 +495,7 @@ class MKIDDetector:
         if not math.isfinite(t0):
             raise ValueError(f"t0_s must be finite (got {t0_s!r})")
         return draw_photon_list(
-            self._input_qe[:, None, None] * p * self.alive_mask,
+            self.input_qe[:, None, None] * p * self.alive_mask,
             (self._false_counts() * self.n_output_bands).ravel(),
             self.frame_time_s,
             self.dead_time_s,

@@ -12,13 +12,16 @@ Times in s, wavelengths in nm, means in photons per pixel per slice.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from soapy_pwfs.compiled import compiled
 from soapy_pwfs.detectors.checks import check_photons, check_positive_finite, check_rng
-from soapy_pwfs.detectors.mkid import MKIDDetector
 from soapy_pwfs.detectors.photon_list import PHOTON_DTYPE
+
+if TYPE_CHECKING:  # the MKID builds its stream: a run-time import would be a circle
+    from soapy_pwfs.detectors.mkid import MKIDDetector
 
 __all__ = ["PhotonStream"]
 
@@ -101,7 +104,7 @@ class PhotonStream:
         rng = check_rng(rng)
         p = check_photons(photons, (det.n_input_channels, *det.shape))
         duration = check_positive_finite(duration_s, "duration_s")
-        mean = (det._input_qe[:, None, None] * p * det.alive_mask).ravel()
+        mean = (det.input_qe[:, None, None] * p * det.alive_mask).ravel()
         false_mean = self._false_rate_hz * duration
         total = float(mean.sum() + false_mean.sum())
         n_chunks = max(1, math.ceil(total / self.chunk_photons))

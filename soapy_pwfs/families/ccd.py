@@ -23,7 +23,14 @@ class CCDDetectorConfig(DetectorConfig):
         "",
         registry="detector",
     )
-    read_noise_e: float = spec(0.0, "CCD read noise per pixel (MKIDs have none).", "e-", ge=0)
+    read_noise_e: float = spec(
+        0.0,
+        "CCD read noise per pixel (MKIDs have none).",
+        "e-",
+        ge=0,
+        soapy="eReadNoise",
+        soapy_use="when_set",
+    )
 
 
 @DETECTORS.register("ccd")

@@ -25,7 +25,14 @@ class CMOSDetectorConfig(DetectorConfig):
         "",
         registry="detector",
     )
-    read_noise_e: float = spec(0.0, "Median read noise over the pixels.", "e-", ge=0)
+    read_noise_e: float = spec(
+        0.0,
+        "Median read noise over the pixels.",
+        "e-",
+        ge=0,
+        soapy="eReadNoise",
+        soapy_use="when_set",
+    )
     read_noise_rms_e: float | None = spec(
         None,
         "Root-mean-square read noise over the pixels (>= the median: a log-normal map); "

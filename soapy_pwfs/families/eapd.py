@@ -26,7 +26,12 @@ class EAPDDetectorConfig(DetectorConfig):
         1.25, "Excess-noise factor F = <M^2>/<M>^2 of the avalanche (variance).", "", ge=1
     )
     read_noise_e: float = spec(
-        0.0, "Read noise at unit gain (divided by apd_gain at the input).", "e-", ge=0
+        0.0,
+        "Read noise at unit gain (divided by apd_gain at the input).",
+        "e-",
+        ge=0,
+        soapy="eReadNoise",
+        soapy_use="when_set",
     )
     dark_current_e_s: float = spec(
         0.0,

@@ -28,7 +28,12 @@ class EMCCDDetectorConfig(DetectorConfig):
         604, "Multiplication elements of the register (sets the excess noise).", "", ge=1
     )
     read_noise_e: float = spec(
-        0.0, "Read noise of the output amplifier (divided by em_gain at the input).", "e-", ge=0
+        0.0,
+        "Read noise of the output amplifier (divided by em_gain at the input).",
+        "e-",
+        ge=0,
+        soapy="eReadNoise",
+        soapy_use="when_set",
     )
     cic_e: float = spec(
         0.0, "Clock-induced charge per pixel per frame (multiplied as signal).", "e-", ge=0

@@ -189,6 +189,17 @@ class MKIDMember:
             )
         return np.asarray(matrix).tolist()
 
+    def check_photon_stream(self) -> None:
+        """The stream has no model of the readout's count-rate limit (the frame model
+        applies it): a finite ``max_count_rate_hz`` is refused with it."""
+        if math.isfinite(self.settings.max_count_rate_hz):
+            raise ConfigError(
+                "detector.max_count_rate_hz",
+                "the photon stream has no model of the readout's count-rate limit yet (the "
+                "frame model applies it): use .inf with the stream, or frame_builder.type: "
+                "fixed_exposure with stream: false",
+            )
+
     def realism(self) -> dict[str, Any]:
         """Yield, dead time, the readout's limit, false counts and R at its reference."""
         s = self.settings

@@ -11,7 +11,7 @@ runs (a detector, the optics and signals of a wavefront sensor, ...).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -205,11 +205,6 @@ class WavefrontSensorMember(Protocol):
         (``bands``: one dict per band)."""
         ...
 
-    def modulation_points(self) -> tuple[int, ...] | None:
-        """Points of each band's modulation cycle, or None for a sensor without one
-        (then the photon stream, which cuts the cycle into sub-steps, is refused)."""
-        ...
-
     def sampling_fix(self, needed_pixel_m: float) -> str:
         """How to reach a phase pixel of ``needed_pixel_m`` metres (for the warning)."""
         ...
@@ -217,6 +212,175 @@ class WavefrontSensorMember(Protocol):
     def sensed_wavelengths_nm(self) -> tuple[float, ...]:
         """The shortest wavelength of each band's light (its centre, or the blue edge
         of its samples): the phase-sampling rule applies there."""
+        ...
+
+
+# ----------------------------------------------------------------------------- capabilities
+#
+# What only some members can do. The package asks a member with ``isinstance`` against
+# one of these (never its name, never ``hasattr``): the photon stream needs a
+# ``ModulatedSensorMember`` and a ``PhotonCountingMember``, the dead-time statistics of a
+# modulated frame a ``DeadTimeDetector`` behind ``PointResolvedOptics``.
+
+
+@runtime_checkable
+class SubstepOptics(Protocol):
+    """A sensor's optics cut into sub-steps of its modulation cycle."""
+
+    def intensity(self, opd_nm: np.ndarray, substep: int) -> np.ndarray:
+        """``(n, n)`` OPD [nm] -> ``(band, y, x)`` images of sub-step ``substep``'s points,
+        each band's summing to its share of the cycle's light."""
+        ...
+
+
+@runtime_checkable
+class ModulatedSensorMember(Protocol):
+    """A wavefront sensor with a modulation cycle (the photon stream cuts it in time)."""
+
+    def modulation_points(self) -> tuple[int, ...]:
+        """Points of each channel's modulation cycle (band, or wavelength sample)."""
+        ...
+
+    def substep_optics(self, optics: Any, n_substeps: int, kernels: str = "numba") -> SubstepOptics:
+        """``optics`` (this member's) cut into ``n_substeps`` groups of modulation points."""
+        ...
+
+
+def modulation_points(wfs: Any) -> tuple[int, ...] | None:
+    """Points of each channel's modulation cycle, or None for a sensor without one."""
+    return wfs.modulation_points() if isinstance(wfs, ModulatedSensorMember) else None
+
+
+@runtime_checkable
+class PhotonEvents(Protocol):
+    """Dated detected events of successive time slices (a photon counter's read-out)."""
+
+    photons_arrived: int
+    photons_lost_dead_time: int
+
+    def slice_events(
+        self, photons: np.ndarray, t_start_s: float, duration_s: float, rng: np.random.Generator
+    ) -> Iterator[np.ndarray]:
+        """Time-sorted chunks of ``detectors.photon_list.PHOTON_DTYPE`` events of one
+        slice, given its ``(band, y, x)`` mean arriving photons."""
+        ...
+
+
+@runtime_checkable
+class PhotonCounter(Protocol):
+    """A detector that dates each photon: the photon stream reads it event by event."""
+
+    shape: tuple[int, int]
+    n_output_bands: int
+    #: Non-paralyzable dead time [s] (0: none), recorded with a photon table.
+    dead_time_s: float
+    #: Centre [nm] of each output band, and the ``(n_output_bands + 1,)`` edges.
+    band_wavelengths_nm: np.ndarray
+    band_edges_nm: np.ndarray
+
+    def photon_stream(self, sample_period_s: float, chunk_photons: int) -> PhotonEvents:
+        """A read-out that reports times quantised to ``sample_period_s`` and draws at
+        most ``chunk_photons`` photons at once."""
+        ...
+
+
+@runtime_checkable
+class PhotonCountingMember(Protocol):
+    """The configuration side of a :class:`PhotonCounter` (its ``build`` returns one)."""
+
+    def check_photon_stream(self) -> None:
+        """Raise :class:`~soapy_pwfs.errors.ConfigError` (naming the key) for settings
+        the photon stream does not model; return when it can stream these."""
+        ...
+
+
+@runtime_checkable
+class PointResolvedOptics(Protocol):
+    """Optics that give each modulation point's image (not only the cycle's sum)."""
+
+    n_modulation_points: np.ndarray
+    #: Channel of each point, ``(n_points,)``, points of channel 0 first.
+    band_of_point: np.ndarray
+
+    def point_intensities(self, opd_nm: np.ndarray) -> np.ndarray:
+        """``(N, n, n)`` OPDs [nm] -> ``(N, point, y, x)`` images, each summing to 1."""
+        ...
+
+
+@runtime_checkable
+class DeadTimeDetector(Protocol):
+    """A detector whose dead time makes a frame's counts depend on how the light moved
+    through it: it counts the modulation cycle slice by slice."""
+
+    dead_time_s: float
+
+    def expected_counts_modulated(
+        self, point_photons, point_channel, slice_points, slice_fraction
+    ) -> np.ndarray:
+        """``(point, y, x)`` photons -> ``(band, y, x)`` mean counts."""
+        ...
+
+    def count_variance_modulated(
+        self, point_photons, point_channel, slice_points, slice_fraction
+    ) -> np.ndarray:
+        """``(band, y, x)`` count variance (sub-Poisson under dead time)."""
+        ...
+
+    def count_anticorrelation_modulated(
+        self, point_photons, point_channel, slice_points, slice_fraction
+    ) -> np.ndarray | None:
+        """``(band, y, x)`` anticorrelation vector of a pixel's bins, or None."""
+        ...
+
+    def detect_modulated(
+        self, point_photons, point_channel, slice_points, slice_fraction, rng
+    ) -> np.ndarray:
+        """One noisy ``(band, y, x)`` frame."""
+        ...
+
+
+@runtime_checkable
+class SoapySampledMember(Protocol):
+    """A wavefront-sensor member that runs inside Soapy: it says how Soapy's phase grid
+    (``pupilSize``) and ``nxSubaps`` set its sampling keys."""
+
+    def soapy_sampling(self, pupil_size: int, n_subaps: int) -> dict[str, Any]:
+        """Its ``wfs`` sampling keys (ConfigError naming the key when they cannot be)."""
+        ...
+
+
+@runtime_checkable
+class CorrelatedCounts(Protocol):
+    """A detector whose energy bins of one pixel are correlated (they share its dead
+    time): its covariance is ``diag(count_variance + u**2) - u u^T``."""
+
+    def count_anticorrelation(self, counts: np.ndarray) -> np.ndarray | None:
+        """``(band, y, x)`` anticorrelation vector ``u`` about mean ``counts``, or None."""
+        ...
+
+
+@runtime_checkable
+class PixelCovarianceSignals(Protocol):
+    """A signal model that takes the pixels' covariance through to the modes (rather
+    than summing independent slope variances)."""
+
+    def modal_noise_variance(
+        self,
+        frames: np.ndarray,
+        independent_variance: np.ndarray,
+        count_anticorrelation: np.ndarray | None,
+        control_matrix: np.ndarray,
+    ) -> np.ndarray:
+        """``(n_modes,)`` noise variance [nm^2] of ``control_matrix @ signals``."""
+        ...
+
+
+@runtime_checkable
+class EnergyResolvingMember(Protocol):
+    """A detector member that sorts photons by energy (``info`` states how well)."""
+
+    def band_confusion(self, channels: Any = None) -> list[list[float]]:
+        """Rows = true band, columns = measured bin, from the spectra ``channels``."""
         ...
 
 

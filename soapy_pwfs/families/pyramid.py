@@ -52,7 +52,11 @@ class PyramidWFSConfig(WFSConfig):
         since=2,
     )
     modulation_arcsec: float = spec(
-        0.08, "Radius of the circular modulation on sky, shared by all bands.", "arcsec", ge=0
+        0.08,
+        "Radius of the circular modulation on sky, shared by all bands.",
+        "arcsec",
+        ge=0,
+        soapy="amplitude_modulation",
     )
     modulation_points: tuple[int, ...] | None = spec(
         None,
@@ -61,6 +65,8 @@ class PyramidWFSConfig(WFSConfig):
         "",
         ge=1,
         per_band=True,
+        soapy="nb_modulation",
+        soapy_use="when_set",
     )
     modulation_spacing_lambda_over_d: float = spec(
         1.0,
@@ -69,13 +75,29 @@ class PyramidWFSConfig(WFSConfig):
         "lambda/D",
         gt=0,
     )
-    detector_pupil_px: int = spec(40, "Detector pixels across each pupil image.", "px", ge=2)
-    pupil_separation_px: int = spec(4, "Gap between pupil images on the detector.", "px", ge=0)
+    detector_pupil_px: int = spec(
+        40,
+        "Detector pixels across each pupil image.",
+        "px",
+        ge=2,
+        soapy="nxSubaps",
+        soapy_use="derived",
+    )
+    pupil_separation_px: int = spec(
+        4,
+        "Gap between pupil images on the detector.",
+        "px",
+        ge=0,
+        soapy="pupil_separation",
+        soapy_use="when_set",
+    )
     oversampling: int = spec(
         2,
         "Phase pixels per detector pixel (phase grid = detector_pupil_px * oversampling).",
         "",
         ge=1,
+        soapy="nxSubaps",
+        soapy_use="derived",
     )
     normalisation: str = spec(
         "global",
@@ -120,7 +142,7 @@ class PyramidWFSConfig(WFSConfig):
     )
 
 
-@WAVEFRONT_SENSORS.register("pyramid")
+@WAVEFRONT_SENSORS.register("pyramid", soapy="PolychromaticPyramid")
 class PyramidMember:
     """Pyramid settings of a configuration, their derived sampling, and what they build.
 
@@ -349,11 +371,36 @@ class PyramidMember:
             for b in range(len(waves))
         )
 
+    @staticmethod
+    def soapy_sampling(pupil_size: int, n_subaps: int) -> dict[str, Any]:
+        """The sampling keys for Soapy's phase grid of ``pupil_size`` pixels and
+        ``n_subaps`` (Soapy's ``nxSubaps``) detector pixels across each pupil image."""
+        if n_subaps < 2 or pupil_size % n_subaps:
+            raise ConfigError(
+                "wfs.detector_pupil_px",
+                f"must divide Sim pupilSize ({pupil_size}) into whole phase pixels per "
+                f"detector pixel (got {n_subaps}); {_soapy_suggestion(pupil_size, n_subaps)}",
+            )
+        return {"detector_pupil_px": n_subaps, "oversampling": pupil_size // n_subaps}
+
     def sampling_fix(self, needed_pixel_m: float) -> str:
         """The ``wfs.oversampling`` that gives phase pixels of at most ``needed_pixel_m``."""
         n_det = self.settings.detector_pupil_px
         needed = max(1, int(np.ceil(self.diameter_m / needed_pixel_m / n_det - 1e-9)))
         return f"Use wfs.oversampling >= {needed} for results of record."
+
+
+def _soapy_suggestion(pupil_size: int, n_det: int) -> str:
+    """The nxSubaps nearest the one asked for that divides pupilSize (at least 2 phase
+    pixels per detector pixel), and the pupilSize that keeps the nxSubaps asked for."""
+    divisors = [d for d in range(2, pupil_size // 2 + 1) if pupil_size % d == 0]
+    parts = []
+    if divisors:
+        parts.append(f"nxSubaps: {min(divisors, key=lambda d: (abs(d - n_det), -d))}")
+    if n_det >= 2:
+        factor = max(2, round(pupil_size / n_det))
+        parts.append(f"pupilSize: {factor * n_det} ({factor} phase px per detector px)")
+    return "e.g. " + ", or ".join(parts) if parts else "use nxSubaps >= 2"
 
 
 def _samples(wfs: PyramidWFSConfig, widths_nm: tuple[float, ...]) -> SpectralSampling | None:

@@ -14,7 +14,16 @@ from collections.abc import Callable
 
 import numpy as np
 
-from soapy_pwfs.families.protocols import BandReduction, Detector, SensorOptics, SignalModel
+from soapy_pwfs.families.protocols import (
+    BandReduction,
+    CorrelatedCounts,
+    DeadTimeDetector,
+    Detector,
+    PixelCovarianceSignals,
+    PointResolvedOptics,
+    SensorOptics,
+    SignalModel,
+)
 from soapy_pwfs.optics.spectral import SpectralSampling
 
 ProgressCallback = Callable[[int, int], None]
@@ -293,9 +302,9 @@ class PolychromaticSensor:
             ``(n_modes,)`` [nm^2].
         """
         control = np.asarray(control_matrix, dtype=float)
-        through_pixels = getattr(self.signals, "modal_noise_variance", None)
-        if through_pixels is None:
+        if not isinstance(self.signals, PixelCovarianceSignals):
             return (control**2) @ self.slope_noise_variance()
+        through_pixels = self.signals.modal_noise_variance
         if self._modulated is not None:
             flat = np.zeros(np.shape(self.optics.pupil))
             variance = self._modulated.variance(flat, self.photons_per_channel)
@@ -303,9 +312,9 @@ class PolychromaticSensor:
             group = self._grouped
         else:  # the reference frames are grouped already
             variance = self.detector.count_variance(self.reference_frames)
-            anti = getattr(self.detector, "count_anticorrelation", lambda counts: None)(
-                self.reference_frames
-            )
+            anti = None
+            if isinstance(self.detector, CorrelatedCounts):
+                anti = self.detector.count_anticorrelation(self.reference_frames)
             group = lambda frames: frames  # noqa: E731
         # Cov = diag(independent) - u u^T per pixel: both parts stay so through the sums
         # over bins that band groups and reductions make (Poisson-like sums of the
@@ -398,18 +407,17 @@ class _ModulatedDetection:
 
         self.optics = optics
         self.detector = detector
-        self.point_channel = optics.propagator.band_of_point
+        self.point_channel = optics.band_of_point
         self.slices = modulation_slices(optics.n_modulation_points)
 
     @classmethod
     def of(cls, optics, detector) -> _ModulatedDetection | None:
         """The modulated detection when the detector has dead time and the optics give
         each point's image; else None."""
-        dead = float(getattr(detector, "dead_time_s", 0.0)) > 0.0
         if (
-            dead
-            and hasattr(detector, "expected_counts_modulated")
-            and hasattr(optics, "point_intensities")
+            isinstance(detector, DeadTimeDetector)
+            and detector.dead_time_s > 0.0
+            and isinstance(optics, PointResolvedOptics)
         ):
             return cls(optics, detector)
         return None

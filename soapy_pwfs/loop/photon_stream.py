@@ -1,4 +1,7 @@
-"""The MKID photon stream as a frame source of the one loop.
+"""The photon stream as a frame source of the one loop.
+
+Its parts (sub-step optics, the dated read-out, the frame builder) are assembled by
+:mod:`soapy_pwfs.assembly.photon_stream`.
 
 Time runs in sub-steps of the modulation cycle (``frame_builder.n_substeps`` per
 ``1 / loop.frame_rate_hz``). At sub-step ``j`` (start ``t_j = j dt``) the source takes
@@ -20,22 +23,21 @@ from collections.abc import Callable
 import numpy as np
 
 from soapy_pwfs.assembly.build import Components
-from soapy_pwfs.atmosphere import Atmosphere
-from soapy_pwfs.detectors.photon_stream import PhotonStream
+from soapy_pwfs.assembly.photon_stream import StreamParts
 from soapy_pwfs.loop.sources import Measurement
-from soapy_pwfs.stream.builders import make_frame_builder
-from soapy_pwfs.stream.photon_table import PhotonTableWriter
 
 
 class PhotonStreamSource:
-    """Frames built from time-stamped MKID photons.
+    """Frames built from time-stamped photons.
 
     Parameters
     ----------
     components : Components
-        The built simulation (its optics, detector and sensor).
-    atmosphere : Atmosphere
-        Read every sub-step (``turbulence_update: substep``) or every cycle.
+        The built simulation: its sensor (slopes of the built frames) and its one
+        atmosphere (read every :attr:`~soapy_pwfs.assembly.plan.Plan.turbulence_step_s`).
+    parts : StreamParts
+        Sub-step optics, the detector's dated read-out, the frame builder, the photon
+        table (:func:`~soapy_pwfs.assembly.photon_stream.build_stream_parts`).
     n_cycles : int
         Modulation cycles the run will simulate (sizes the per-cycle counts).
     rng : numpy.random.Generator
@@ -45,44 +47,30 @@ class PhotonStreamSource:
     def __init__(
         self,
         components: Components,
-        atmosphere: Atmosphere,
+        parts: StreamParts,
         n_cycles: int,
         rng: np.random.Generator,
     ) -> None:
-        c = components
-        config = c.config
-        fb = config.frame_builder
-        self.sensor = c.sensor
-        self.atmosphere = atmosphere
+        fb = components.config.frame_builder
+        self.sensor = components.sensor
+        self.atmosphere = components.atmosphere
         self.rng = rng
-        self.n_substeps = fb.n_substeps
+        self.n_substeps = parts.n_substeps
         self.turbulence_every_substep = fb.turbulence_update == "substep"
-        self.cycle_s = c.plan.frame_time_s
+        self.cycle_s = parts.cycle_s
         self.substep_s = self.cycle_s / self.n_substeps
-        self.optics = c.plan.wfs.substep_optics(c.optics, self.n_substeps, config.numerics.kernels)
-        self.stream = PhotonStream(c.detector, fb.sample_period_us * 1e-6, fb.chunk_photons)
-        shape, n_bands = c.detector.shape, c.detector.n_output_bands
-        self.builder = make_frame_builder(config, shape, n_bands)
+        self.optics = parts.optics
+        self.stream = parts.events
+        self.builder = parts.builder
+        self.writer = parts.writer
         self.frame_builder = fb.type
-        self.initial_frames = np.zeros((n_bands, *shape))
-        self.photons_per_substep = c.sensor.photons_per_channel[:, None, None] / self.n_substeps
+        self.initial_frames = np.zeros(
+            (components.detector.n_output_bands, *components.detector.shape)
+        )
+        self.photons_per_substep = parts.photons_per_substep
         self.latency_substeps = fb.latency_us * 1e-6 / self.substep_s
         self.frame_rows: list[tuple[float, float, int, int]] = []
         self.detected_per_cycle = np.zeros(n_cycles, dtype=np.int64)
-        self.writer = None
-        if fb.photon_table_path is not None:
-            self.writer = PhotonTableWriter(
-                fb.photon_table_path,
-                {
-                    "sample_period_s": fb.sample_period_us * 1e-6,
-                    "dead_time_s": c.detector.dead_time_s,
-                    "band_centres_nm": c.detector.band_wavelengths_nm,
-                    "band_edges_nm": c.detector.band_edges_nm,
-                    "detector_shape": np.array(shape),
-                    "modulation_period_s": self.cycle_s,
-                    "n_substeps": self.n_substeps,
-                },
-            )
 
     def sense(
         self, residual: np.ndarray, substep: int, after_optics: Callable[[], object]

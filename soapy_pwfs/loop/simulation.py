@@ -7,8 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from soapy_pwfs.assembly.build import Components, build, build_atmosphere
+from soapy_pwfs.assembly.build import Components, build
 from soapy_pwfs.assembly.calibration import band_control_matrices
+from soapy_pwfs.assembly.photon_stream import build_stream_parts
 from soapy_pwfs.assembly.plan import Plan, resolve
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.integrator import Integrator
@@ -144,13 +145,9 @@ class Simulation:
         c = self.components
         if not self.plan.uses_stream:
             return FrameModelSource(c.sensor, c.atmosphere, np.random.default_rng([seed, 2]))
-        fb = self.config.frame_builder
-        step_s = self.plan.frame_time_s
-        if fb.turbulence_update == "substep":
-            step_s /= fb.n_substeps
-        # the same screens as the frame model's (seed and wind), read every step_s
-        atmosphere = build_atmosphere(self.config, c.plan.wfs.n_phase, step_s)
-        return PhotonStreamSource(c, atmosphere, n_frames, np.random.default_rng([seed, 3]))
+        # the one atmosphere, built to be read every plan.turbulence_step_s
+        parts = build_stream_parts(c)
+        return PhotonStreamSource(c, parts, n_frames, np.random.default_rng([seed, 3]))
 
 
 #: Residuals the error budget's optical gains are probed around (fixed-gain runs).

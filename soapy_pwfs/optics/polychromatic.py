@@ -206,6 +206,11 @@ class PolychromaticPyramid:
         """Modulation points of each channel (each band without samples)."""
         return self.propagator.n_points
 
+    @property
+    def band_of_point(self) -> np.ndarray:
+        """Channel of each modulation point, ``(n_points,)``, channel 0's first."""
+        return self.propagator.band_of_point
+
     def intensity(self, opd_nm: np.ndarray) -> np.ndarray:
         """Noiseless detector images (band, y, x) for one OPD, each band summing to 1."""
         return self.intensities(opd_nm)[0]

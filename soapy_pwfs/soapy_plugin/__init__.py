@@ -50,8 +50,10 @@ from soapy_pwfs.soapy_plugin.keys import (
     PluginKey,
     SoapyPluginError,
     check_wfs_keys,
+    plugin_keys,
     plugin_settings,
 )
+from soapy_pwfs.soapy_plugin.reconstructors import MemberReconstructor, reconstructor_classes
 from soapy_pwfs.soapy_plugin.registration import SOAPY_VERSION_TESTED, register, unregister
 from soapy_pwfs.soapy_plugin.running import (
     SoapyRunResult,
@@ -61,14 +63,22 @@ from soapy_pwfs.soapy_plugin.running import (
     removed_by_conditioning,
     run_soapy,
 )
-from soapy_pwfs.soapy_plugin.translation import TRANSLATION
-from soapy_pwfs.soapy_plugin.wfs import MonochromaticPyramid, PolychromaticPyramid, Pyramid
+from soapy_pwfs.soapy_plugin.translation import TRANSLATION, translation
+from soapy_pwfs.soapy_plugin.wfs import (
+    MemberWFS,
+    MonochromaticPyramid,
+    PolychromaticPyramid,
+    Pyramid,
+    wfs_classes,
+)
 
 __all__ = [
     "PLUGIN_KEYS",
     "PLUGIN_SCHEMES",
     "SOAPY_VERSION_TESTED",
     "TRANSLATION",
+    "MemberReconstructor",
+    "MemberWFS",
     "MonochromaticPyramid",
     "PluginKey",
     "PolychromaticPyramid",
@@ -80,10 +90,14 @@ __all__ = [
     "conditioning_for_count",
     "confParse",
     "load_sim",
+    "plugin_keys",
     "plugin_settings",
+    "reconstructor_classes",
     "register",
     "removed_by_conditioning",
     "run_soapy",
     "soapy",
+    "translation",
     "unregister",
+    "wfs_classes",
 ]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import difflib
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -11,7 +10,9 @@ from typing import Any
 import numpy as np
 from soapy import confParse
 
+from soapy_pwfs.config.registry import DETECTORS
 from soapy_pwfs.errors import ConfigError
+from soapy_pwfs.soapy_plugin.members import all_member_keys, plugin_key_names, soapy_wfs_types
 
 #: Schemes the adapter offers (``mmse`` is a reconstructor: Soapy's own reconstructor
 #: does the reconstruction here).
@@ -45,31 +46,19 @@ class PluginKey:
     doc: str
 
 
-#: Keys the plug-in adds. Soapy's own keys that mean the same thing are used as they
-#: are: ``wavelength``, ``nxSubaps``, ``amplitude_modulation`` (arcsec),
-#: ``nb_modulation``, ``pupil_separation``, ``detector``, ``GSMag``, ``throughput``,
-#: ``photometric_zp``, ``wvlBandWidth``, ``photonNoise``, ``eReadNoise``,
-#: ``exposureTime``, ``fftwThreads``, ``fftwFlag``.
+#: The plug-in's own keys: the bands, the band scheme, the photometry, the noise seed.
+#: Each wavefront-sensor and detector type adds its settings' keys
+#: (:func:`plugin_keys`, read from the member by :mod:`~soapy_pwfs.soapy_plugin.members`).
+#: Soapy's own keys that mean the same thing are used as they are: ``wavelength``,
+#: ``nxSubaps``, ``amplitude_modulation`` (arcsec), ``nb_modulation``,
+#: ``pupil_separation``, ``detector``, ``GSMag``, ``throughput``, ``photometric_zp``,
+#: ``wvlBandWidth``, ``photonNoise``, ``eReadNoise``, ``exposureTime``, ``fftwThreads``,
+#: ``fftwFlag``.
 PLUGIN_KEYS: tuple[PluginKey, ...] = (
     PluginKey("wavelengths_nm", None, "Band centres, nm, increasing; null: [wavelength]."),
     PluginKey("bandwidths_nm", None, "Band widths for photometry, nm; null: 10 % of centre."),
     PluginKey("scheme", "combined", "Band scheme: single, summed, combined or weighted."),
     PluginKey("scheme_band", 0, "Band used by the single scheme (0 = shortest)."),
-    PluginKey("normalisation", "global", "Slope normalisation: global or local."),
-    PluginKey("valid_threshold", 0.5, "Illuminated fraction for a valid detector pixel."),
-    PluginKey("method", "separable", "Propagation: separable, shifted_mask or direct."),
-    PluginKey("resolving_power", math.inf, "MKID R = E/dE at reference_wavelength_nm."),
-    PluginKey("reference_wavelength_nm", 1000.0, "Wavelength where resolving_power holds, nm."),
-    PluginKey(
-        "resolution_scaling", "constant_energy_width", "constant_energy_width, constant_R, fano."
-    ),
-    PluginKey("dead_time_us", 0.0, "MKID non-paralyzable dead time, us."),
-    PluginKey("pixel_yield", 1.0, "Fraction of working MKID pixels."),
-    PluginKey("quantum_efficiency", 1.0, "QE, scalar or one per band."),
-    PluginKey("hot_pixel_fraction", 0.0, "Fraction of alive MKID pixels that are hot."),
-    PluginKey("hot_pixel_rate_hz", 1e4, "False count rate of a hot pixel, Hz."),
-    PluginKey("dark_count_rate_hz", 0.0, "Dark count rate per MKID pixel, Hz."),
-    PluginKey("map_seed", 0, "Seed of the static dead/hot pixel maps."),
     PluginKey(
         "photometry_model",
         "soapy",
@@ -82,9 +71,27 @@ PLUGIN_KEYS: tuple[PluginKey, ...] = (
     PluginKey("noise_seed", 1, "Seed of the photon-noise generator."),
 )
 
+
+def plugin_keys() -> tuple[PluginKey, ...]:
+    """Every key the plug-in adds to Soapy's ``WfsConfig``: :data:`PLUGIN_KEYS`, then the
+    keys of every registered wavefront sensor and detector under their own names."""
+    own = {k.name for k in PLUGIN_KEYS}
+    members = [
+        PluginKey(name, key.default, key.doc)
+        for name, key in plugin_key_names().items()
+        if name not in own
+    ]
+    return PLUGIN_KEYS + tuple(members)
+
+
+def soapy_keys_of_members() -> set[str]:
+    """Soapy's own keys that some member reads (``amplitude_modulation``, ``eReadNoise``)."""
+    return {k.soapy for k in all_member_keys() if k.use != "plugin"}
+
+
 #: Soapy keys whose meaning we share but whose Soapy default is not ours: used only
-#: when the YAML sets them (value: our default, or None for "derive").
-_SHARED_WITH_OUR_DEFAULT = {"nb_modulation": None, "pupil_separation": 4, "detector": "MKID"}
+#: when the YAML sets them (value: our default). The members' keys say so themselves.
+_SHARED_WITH_OUR_DEFAULT = {"detector": "MKID"}
 
 #: Soapy settings this sensor cannot honour: (key, value that is fine, why).
 _UNSUPPORTED = (
@@ -103,8 +110,14 @@ def _soapy_key_names() -> set[str]:
     return names
 
 
+#: Soapy's name of the one-band alias of the pyramid (``soapy.wfs.Pyramid`` is Soapy's).
+MONOCHROMATIC = "MonochromaticPyramid"
+
+
 def plugin_types() -> tuple[str, ...]:
-    return ("PolychromaticPyramid", "MonochromaticPyramid")
+    """The Soapy WFS types the plug-in adds: one per registered wavefront sensor, and
+    the pyramid's one-band alias."""
+    return (*soapy_wfs_types(), MONOCHROMATIC)
 
 
 def check_wfs_keys(raw: Mapping[str, Any], label: str = "WFS") -> None:
@@ -117,7 +130,7 @@ def check_wfs_keys(raw: Mapping[str, Any], label: str = "WFS") -> None:
     label : str
         How to name the entry in the message (``"WFS 0"``).
     """
-    known = _soapy_key_names() | {k.name for k in PLUGIN_KEYS}
+    known = _soapy_key_names() | {k.name for k in plugin_keys()}
     for key in raw:
         if key not in known:
             close = difflib.get_close_matches(str(key), sorted(known), n=1, cutoff=0.6)
@@ -166,34 +179,43 @@ def _soapy_default(name: str) -> Any:
     return None
 
 
-def plugin_settings(wfs_config, raw: Mapping[str, Any]) -> dict[str, Any]:
-    """The plug-in's settings of one WFS, defaults applied.
+def declared_value(wfs_config, raw: Mapping[str, Any], name: str) -> Any:
+    """A plug-in key's value: the ``WfsConfig`` attribute when :func:`register` declared
+    it and it was set (``sim.config.wfss[0].dead_time_us = 10`` before ``aoinit``), else
+    the raw YAML entry (the ``loadModule`` route, where Soapy dropped the key); None
+    when neither sets it."""
+    value = getattr(wfs_config, name, None) if name in wfs_config.__dict__ else None
+    return raw.get(name) if value is None else value
 
-    A plug-in key comes from the ``WfsConfig`` attribute when :func:`register` declared it
-    (so ``sim.config.wfss[0].dead_time_us = 10`` before ``aoinit`` is honoured), else from
-    the raw YAML entry (the ``loadModule`` route, where Soapy dropped the key). Soapy's own
-    shared keys with another default (``nb_modulation``, ``pupil_separation``,
-    ``detector``) count as set when the YAML names them or the attribute differs from
-    Soapy's default.
+
+def soapy_value_when_set(wfs_config, raw: Mapping[str, Any], name: str) -> Any:
+    """One of Soapy's own keys, counted as set when the YAML names it or the attribute
+    differs from Soapy's default; None otherwise."""
+    if name in raw:
+        return raw[name]
+    value = getattr(wfs_config, name, None)
+    return None if value == _soapy_default(name) else value
+
+
+def plugin_settings(wfs_config, raw: Mapping[str, Any]) -> dict[str, Any]:
+    """The plug-in's own settings of one WFS (:data:`PLUGIN_KEYS` and ``detector``),
+    defaults applied; the members' keys are read by the translation.
+
+    A detector that sums the bands (its member's ``separates_bands`` is False) has one
+    scheme, ``summed``: it is the default there.
     """
     settings: dict[str, Any] = {}
     for key in PLUGIN_KEYS:
-        value = getattr(wfs_config, key.name, None) if key.name in wfs_config.__dict__ else None
-        if value is None:
-            value = raw.get(key.name)
+        value = declared_value(wfs_config, raw, key.name)
         settings[key.name] = key.default if value is None else value
     for name, ours in _SHARED_WITH_OUR_DEFAULT.items():
-        value = getattr(wfs_config, name, None)
-        if name in raw:
-            value = raw[name]
-        elif value == _soapy_default(name):
-            value = ours
-        settings[name] = value
+        value = soapy_value_when_set(wfs_config, raw, name)
+        settings[name] = ours if value is None else value
     scheme_given = raw.get("scheme") is not None or (
         "scheme" in wfs_config.__dict__ and getattr(wfs_config, "scheme", None) is not None
     )
-    if not scheme_given and str(settings.get("detector", "")).lower() == "ccd":
-        # a CCD sums the bands on its pixels: the only scheme it has, not an error
+    detector = str(settings["detector"]).lower()
+    if not scheme_given and detector in DETECTORS and not DETECTORS.get(detector).separates_bands:
         settings["scheme"] = "summed"
     return settings
 

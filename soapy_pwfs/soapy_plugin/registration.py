@@ -6,15 +6,13 @@ import warnings
 from typing import Any
 
 import soapy
+import soapy.reconstruction
 import soapy.wfs
 from soapy import confParse
 
-from soapy_pwfs.soapy_plugin.keys import (
-    PLUGIN_KEYS,
-    check_wfs_keys,
-    plugin_types,
-    raw_entry,
-)
+from soapy_pwfs.soapy_plugin.keys import check_wfs_keys, plugin_keys, plugin_types, raw_entry
+from soapy_pwfs.soapy_plugin.reconstructors import reconstructor_classes
+from soapy_pwfs.soapy_plugin.wfs import wfs_classes
 
 #: Soapy release this adapter was written and tested against.
 SOAPY_VERSION_TESTED = "0.15.0"
@@ -25,8 +23,11 @@ _REGISTERED: dict[str, Any] = {}
 def register() -> None:
     """Make ``type: PolychromaticPyramid`` (and ``MonochromaticPyramid``) work in Soapy YAML.
 
-    Adds the classes to ``soapy.wfs`` (where ``Sim.aoinit`` looks them up), declares
-    :data:`PLUGIN_KEYS` in ``soapy.confParse.WfsConfig`` so Soapy keeps them, and makes
+    Adds a WFS class per registered wavefront sensor to ``soapy.wfs`` (where
+    ``Sim.aoinit`` looks them up) and a reconstructor class per registered reconstructor
+    to ``soapy.reconstruction`` (``PwfsSvd``, ...), declares :func:`plugin_keys` (the
+    plug-in's and every registered member's) in ``soapy.confParse.WfsConfig`` so Soapy
+    keeps them, and makes
     Soapy check the raw keys of every WFS entry of our type when the configuration is
     loaded. Call it before ``soapy.Sim(config_file)``. Idempotent; :func:`unregister`
     undoes it.
@@ -44,7 +45,7 @@ def register() -> None:
     _REGISTERED["allowed"] = list(cls.allowedAttrs)
     _REGISTERED["load"] = cls.loadParams
     names = {p[0] for p in cls.optionalParams}
-    for key in PLUGIN_KEYS:
+    for key in plugin_keys():
         if key.name in names:  # a future Soapy key of the same name keeps Soapy's default
             continue
         # Declared with None so "absent" stays visible; our default is applied at init.
@@ -60,10 +61,16 @@ def register() -> None:
         return original(self, configDict)
 
     cls.loadParams = load_params
-    from soapy_pwfs.soapy_plugin.wfs import MonochromaticPyramid, PolychromaticPyramid
-
-    soapy.wfs.PolychromaticPyramid = PolychromaticPyramid
-    soapy.wfs.MonochromaticPyramid = MonochromaticPyramid
+    _REGISTERED["wfs"] = wfs_classes()
+    _REGISTERED["reconstructors"] = {
+        name: recon
+        for name, recon in reconstructor_classes().items()
+        if getattr(soapy.reconstruction, name, None) is None  # never hide Soapy's own
+    }
+    for name, wfs in _REGISTERED["wfs"].items():
+        setattr(soapy.wfs, name, wfs)
+    for name, recon in _REGISTERED["reconstructors"].items():
+        setattr(soapy.reconstruction, name, recon)
 
 
 def unregister() -> None:
@@ -74,7 +81,10 @@ def unregister() -> None:
     cls.optionalParams[:] = _REGISTERED["optional"]
     cls.allowedAttrs[:] = _REGISTERED["allowed"]
     cls.loadParams = _REGISTERED["load"]
-    for name in plugin_types():
+    for name in _REGISTERED["wfs"]:
         if getattr(soapy.wfs, name, None) is not None:
             delattr(soapy.wfs, name)
+    for name in _REGISTERED["reconstructors"]:
+        if getattr(soapy.reconstruction, name, None) is not None:
+            delattr(soapy.reconstruction, name)
     _REGISTERED.clear()

@@ -24,34 +24,32 @@ from typing import Any
 import numpy as np
 
 from soapy_pwfs.assembly.plan import Plan, plan_from_dict
+from soapy_pwfs.config.registry import DETECTORS, WAVEFRONT_SENSORS
 from soapy_pwfs.errors import ConfigError
-from soapy_pwfs.soapy_plugin.keys import PLUGIN_SCHEMES, SoapyPluginError, as_list
+from soapy_pwfs.families.protocols import SoapySampledMember
+from soapy_pwfs.soapy_plugin.keys import (
+    MONOCHROMATIC,
+    PLUGIN_SCHEMES,
+    SoapyPluginError,
+    as_list,
+    declared_value,
+    soapy_value_when_set,
+)
+from soapy_pwfs.soapy_plugin.members import (
+    MemberKey,
+    all_member_keys,
+    keys_of_member,
+    member_keys,
+    soapy_wfs_types,
+)
 
-#: (Soapy WFS key, soapy_pwfs key): a plan's error on the right-hand key is reported on
-#: the left-hand one. Plug-in keys keep soapy_pwfs's names (``dead_time_us`` ...).
+#: (Soapy WFS key, soapy_pwfs key) of the plug-in's own keys: a plan's error on the
+#: right-hand key is reported on the left-hand one. The members' keys add theirs
+#: (:func:`translation`): a plug-in key keeps soapy_pwfs's name (``dead_time_us``).
 TRANSLATION: tuple[tuple[str, str], ...] = (
     ("wavelengths_nm", "wfs.wavelengths_nm"),
     ("bandwidths_nm", "wfs.bandwidths_nm"),
-    ("amplitude_modulation", "wfs.modulation_arcsec"),
-    ("nb_modulation", "wfs.modulation_points"),
-    ("nxSubaps", "wfs.detector_pupil_px"),
-    ("nxSubaps", "wfs.oversampling"),
-    ("pupil_separation", "wfs.pupil_separation_px"),
-    ("normalisation", "wfs.normalisation"),
-    ("valid_threshold", "wfs.valid_threshold"),
-    ("method", "wfs.method"),
     ("detector", "detector.type"),
-    ("eReadNoise", "detector.read_noise_e"),
-    ("quantum_efficiency", "detector.quantum_efficiency"),
-    ("resolving_power", "detector.resolving_power"),
-    ("reference_wavelength_nm", "detector.reference_wavelength_nm"),
-    ("resolution_scaling", "detector.resolution_scaling"),
-    ("dead_time_us", "detector.dead_time_us"),
-    ("pixel_yield", "detector.pixel_yield"),
-    ("hot_pixel_fraction", "detector.hot_pixel_fraction"),
-    ("hot_pixel_rate_hz", "detector.hot_pixel_rate_hz"),
-    ("dark_count_rate_hz", "detector.dark_count_rate_hz"),
-    ("map_seed", "detector.map_seed"),
     ("scheme", "control.scheme"),
     ("scheme", "control.band_reduction"),
     ("scheme_band", "control.band"),
@@ -67,7 +65,14 @@ TRANSLATION: tuple[tuple[str, str], ...] = (
     ("fftwFlag", "numerics.fft_planner"),
 )
 
-_SOAPY_KEY = {ours: theirs for theirs, ours in reversed(TRANSLATION)}
+
+def translation() -> dict[str, str]:
+    """soapy_pwfs key -> the Soapy WFS key that sets it: every registered member's keys,
+    then :data:`TRANSLATION` (the first Soapy key where several set one of ours)."""
+    out = {key.our_key: key.soapy for key in all_member_keys()}
+    out.update({ours: theirs for theirs, ours in reversed(TRANSLATION)})
+    return out
+
 
 #: soapy_pwfs's own photometric models (anything else is Soapy's convention).
 OUR_PHOTOMETRY = ("equal", "stellar", "blackbody")
@@ -76,20 +81,7 @@ OUR_PHOTOMETRY = ("equal", "stellar", "blackbody")
 def soapy_key(key: str, label: str) -> str:
     """The Soapy key (``WFS.0.amplitude_modulation``, as ``--set`` takes it) of a
     soapy_pwfs configuration key."""
-    return f"{label}.{_SOAPY_KEY.get(key, key)}"
-
-
-def _sampling_suggestion(pupil_size: int, n_det: int) -> str:
-    """The nxSubaps nearest the one asked for that divides pupilSize (at least 2 phase
-    pixels per detector pixel), and the pupilSize that keeps the nxSubaps asked for."""
-    divisors = [d for d in range(2, pupil_size // 2 + 1) if pupil_size % d == 0]
-    parts = []
-    if divisors:
-        parts.append(f"nxSubaps: {min(divisors, key=lambda d: (abs(d - n_det), -d))}")
-    if n_det >= 2:
-        factor = max(2, round(pupil_size / n_det))
-        parts.append(f"pupilSize: {factor * n_det} ({factor} phase px per detector px)")
-    return "e.g. " + ", or ".join(parts) if parts else "use nxSubaps >= 2"
+    return f"{label}.{translation().get(key, key)}"
 
 
 def exposure_time_s(wfs_config, sim_config) -> float:
@@ -142,18 +134,13 @@ def configuration(
         Soapy's pupil on the phase grid (its area sets Soapy's photometry).
     """
     sim, tel = soapy_config.sim, soapy_config.tel
-    pupil_size, n_det = int(sim.pupilSize), int(wfs_config.nxSubaps)
-    if n_det < 2 or pupil_size % n_det:
-        raise SoapyPluginError(
-            f"{label}.nxSubaps",
-            f"must divide Sim pupilSize ({pupil_size}) into whole phase pixels per "
-            f"detector pixel (got {n_det}); {_sampling_suggestion(pupil_size, n_det)}",
-        )
+    pupil_size = int(sim.pupilSize)
+    wfs_type = {**soapy_wfs_types(), MONOCHROMATIC: "pyramid"}.get(str(wfs_config.type), "pyramid")
     detector = str(settings["detector"]).lower()
-    read_noise = float(wfs_config.eReadNoise or 0.0)
-    if detector == "mkid" and read_noise:
+    if detector not in DETECTORS:
         raise SoapyPluginError(
-            f"{label}.eReadNoise", "an MKID has no read noise: set 0 or detector: CCD"
+            f"{label}.detector",
+            f"must be one of {list(DETECTORS.names())} (got {settings['detector']!r})",
         )
     scheme = str(settings["scheme"])
     if scheme not in PLUGIN_SCHEMES:
@@ -162,9 +149,20 @@ def configuration(
             f"must be one of {list(PLUGIN_SCHEMES)} (got {scheme!r}); Soapy's "
             "reconstructor does the reconstruction, so mmse is not offered here",
         )
+    wfs_member = WAVEFRONT_SENSORS.get(wfs_type)
+    if not isinstance(wfs_member, SoapySampledMember):
+        raise SoapyPluginError(
+            f"{label}.type",
+            f"wfs.type {wfs_type} does not say how Soapy's pupilSize and nxSubaps sample it "
+            "(its member needs a soapy_sampling(pupil_size, n_subaps) method)",
+        )
+    try:
+        sampling = wfs_member.soapy_sampling(pupil_size, int(wfs_config.nxSubaps))
+    except ConfigError as exc:
+        raise SoapyPluginError(soapy_key(exc.key, label), exc.reason) from None
+    _refuse_keys_of_other_detectors(wfs_config, raw, detector, label)
     exposure = exposure_time_s(wfs_config, sim)
     flag = str(wfs_config.fftwFlag).upper()
-    points = settings["nb_modulation"]
     data: dict[str, Any] = {
         "name": "soapy",  # a label only: Soapy keeps its own simName folder
         "seed": int(settings["noise_seed"]),
@@ -173,21 +171,15 @@ def configuration(
             "central_obstruction": float(tel.obsDiam or 0.0) / float(tel.telDiam),
         },
         "wfs": {
-            "type": "pyramid",
+            "type": wfs_type,
             "wavelengths_nm": waves,
             "bandwidths_nm": _band_widths(settings, raw, wfs_config, label),
-            "modulation_arcsec": float(wfs_config.amplitude_modulation),
-            "modulation_points": None if points is None else as_list(points),
-            "detector_pupil_px": n_det,
-            "oversampling": pupil_size // n_det,
-            "pupil_separation_px": int(settings["pupil_separation"]),
-            "normalisation": settings["normalisation"],
-            "valid_threshold": settings["valid_threshold"],
-            "method": settings["method"],
+            **member_section(keys_of_member("wfs", wfs_type), wfs_config, raw),
+            **sampling,
         },
         "detector": {
             "type": detector,
-            "quantum_efficiency": as_list(settings["quantum_efficiency"]),
+            **member_section(keys_of_member("detector", detector), wfs_config, raw),
         },
         "photometry": _photometry(
             settings,
@@ -213,22 +205,48 @@ def configuration(
     atmosphere = getattr(soapy_config, "atmos", None)
     if atmosphere is not None and getattr(atmosphere, "r0", None):
         data["atmosphere"] = {"r0_500nm_m": float(atmosphere.r0)}  # sampling advice
-    if detector == "ccd":
-        data["detector"]["read_noise_e"] = read_noise
-    elif detector == "mkid":
-        for key in (
-            "resolving_power",
-            "reference_wavelength_nm",
-            "resolution_scaling",
-            "dead_time_us",
-            "pixel_yield",
-            "hot_pixel_fraction",
-            "hot_pixel_rate_hz",
-            "dark_count_rate_hz",
-            "map_seed",
-        ):
-            data["detector"][key] = settings[key]
     return data
+
+
+def member_section(keys: tuple[MemberKey, ...], wfs_config, raw: Mapping[str, Any]) -> dict:
+    """A member's section from a Soapy WFS entry: each key it reads from Soapy (its own
+    name, or Soapy's key), only where Soapy gives a value; the schema's defaults fill
+    the rest."""
+    out: dict[str, Any] = {}
+    for key in keys:
+        if key.use == "derived":
+            continue
+        if key.use == "plugin":
+            value = declared_value(wfs_config, raw, key.soapy)
+        elif key.use == "when_set":
+            value = soapy_value_when_set(wfs_config, raw, key.soapy)
+        else:
+            value = getattr(wfs_config, key.soapy, None)
+        if value is None:
+            continue
+        out[key.name] = as_list(value) if key.is_sequence else value
+    return out
+
+
+def _refuse_keys_of_other_detectors(wfs_config, raw, detector: str, label: str) -> None:
+    """A Soapy key that other detector types read (``eReadNoise``) set away from Soapy's
+    default, for a detector that has no such key, is an error naming it."""
+    mine = {k.soapy for k in keys_of_member("detector", detector)}
+    for key in all_member_keys():
+        if key.section != "detector" or key.use == "plugin" or key.soapy in mine:
+            continue
+        value = soapy_value_when_set(wfs_config, raw, key.soapy)
+        if value not in (None, 0, 0.0, False):
+            owners = sorted(
+                name
+                for name, member in DETECTORS
+                if key.soapy in {k.soapy for k in member_keys("detector", member.Config)}
+            )
+            raise SoapyPluginError(
+                f"{label}.{key.soapy}",
+                f"detector {detector} has no {key.name}: set 0, or a detector that has "
+                f"one ({', '.join(owners)})",
+            )
 
 
 def _band_widths(settings, raw, wfs_config, label: str) -> list[float] | None:

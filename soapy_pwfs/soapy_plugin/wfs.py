@@ -10,6 +10,7 @@ from soapy.wfs.wfs import WFS as _SoapyWFS
 from soapy_pwfs.assembly.build import build_detector, build_optics, build_sensor
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.soapy_plugin.keys import (
+    MONOCHROMATIC,
     SoapyPluginError,
     as_list,
     check_unsupported,
@@ -17,6 +18,7 @@ from soapy_pwfs.soapy_plugin.keys import (
     plugin_settings,
     raw_wfs,
 )
+from soapy_pwfs.soapy_plugin.members import soapy_wfs_types
 from soapy_pwfs.soapy_plugin.translation import (
     configuration,
     exposure_time_s,
@@ -26,8 +28,12 @@ from soapy_pwfs.soapy_plugin.translation import (
 )
 
 
-class PolychromaticPyramid(_SoapyWFS):
-    """Soapy WFS: polychromatic pyramid read by an MKID (or CCD), soapy_pwfs inside.
+class MemberWFS(_SoapyWFS):
+    """Soapy WFS: a soapy_pwfs wavefront sensor and detector, soapy_pwfs inside.
+
+    Each registered wavefront sensor runs as a subclass named for it
+    (:func:`wfs_classes`); its type and the detector's come from Soapy's ``type`` and
+    ``detector`` keys.
 
     Follows Soapy's WFS contract: built by ``Sim.aoinit`` as
     ``PolychromaticPyramid(soapy_config, n_wfs, mask)``; ``frame(scrns, correction,
@@ -120,7 +126,7 @@ class PolychromaticPyramid(_SoapyWFS):
             pupil,
         )
         self.plan = resolve_soapy(data, label)
-        n_subaps = int(self.plan.config.wfs.detector_pupil_px)
+        n_subaps = int(self.config.nxSubaps)
         for line in self.plan.warnings:
             line = in_soapy_terms(line, n_subaps)
             warnings.warn(f"soapy_pwfs plug-in, {label}: {line}", stacklevel=2)
@@ -223,6 +229,27 @@ class PolychromaticPyramid(_SoapyWFS):
 
     def zeroData(self, detector=True, FP=True) -> None:
         """Nothing: the exposure is cleared when it is read."""
+
+
+class PolychromaticPyramid(MemberWFS):
+    """Soapy WFS: polychromatic pyramid read by an MKID (or CCD), soapy_pwfs inside."""
+
+
+def wfs_classes() -> dict[str, type]:
+    """Soapy class name -> a :class:`MemberWFS` for every registered wavefront sensor
+    (the pyramid's :class:`PolychromaticPyramid`, and its one-band alias)."""
+    out: dict[str, type] = {}
+    for soapy_name, member in soapy_wfs_types().items():
+        if soapy_name == PolychromaticPyramid.__name__:
+            out[soapy_name] = PolychromaticPyramid
+            continue
+        out[soapy_name] = type(
+            soapy_name,
+            (MemberWFS,),
+            {"__doc__": f"Soapy WFS: soapy_pwfs's {member} sensor and detector inside."},
+        )
+    out[MONOCHROMATIC] = MonochromaticPyramid
+    return out
 
 
 class MonochromaticPyramid(PolychromaticPyramid):

@@ -367,31 +367,15 @@ def validate_frame_builder(
     """Raise :class:`ConfigError` for an inconsistent ``frame_builder`` section.
 
     ``modulation_points``: points of each band's modulation cycle, as the sensor builds
-    them (None: a sensor without a modulation cycle, which the stream cannot cut).
+    them (None: a sensor without a modulation cycle, which the stream cannot cut; the
+    assembly refuses that, and a detector that cannot stream, by their capabilities).
     """
     fb = config.frame_builder
     FRAME_BUILDERS[fb.type].validate(config)
     if not uses_stream(config):
         return
-    if config.detector.type != "mkid":
-        raise ConfigError(
-            "detector.type",
-            f"the photon stream (frame_builder.type: {fb.type}) needs an MKID: set "
-            "detector.type: mkid or frame_builder.type: fixed_exposure with stream: false",
-        )
-    if math.isfinite(config.detector.max_count_rate_hz):  # an MKID, checked above
-        raise ConfigError(
-            "detector.max_count_rate_hz",
-            "the photon stream has no model of the readout's count-rate limit yet (the "
-            "frame model applies it): use .inf with the stream, or frame_builder.type: "
-            "fixed_exposure with stream: false",
-        )
     if modulation_points is None:
-        raise ConfigError(
-            "frame_builder.type",
-            f"the photon stream cuts a modulation cycle into sub-steps; wfs.type: "
-            f"{config.wfs.type} has none: use frame_builder.type: fixed_exposure",
-        )
+        return  # refused by the assembly (a sensor without a modulation cycle)
     points = list(modulation_points)
     bad = [p for p in points if p % fb.n_substeps]
     if bad:

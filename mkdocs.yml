@@ -79,6 +79,7 @@ nav:
       - Real detectors: detectors.md
       - Detector trade: detector_trade.md
   - Engineering:
+      - Design: design.md
       - Architecture: architecture.md
       - Performance: performance.md
       - Releases and CI: release.md

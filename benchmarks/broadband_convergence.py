@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from soapy_pwfs.analysis.spectral_convergence import broadband_response, distance
-from soapy_pwfs.cache import atomic_write_text
+from soapy_pwfs.runtime.cache import atomic_write_text
 
 OUT = Path(__file__).parent / "results" / "broadband" / "convergence"
 CENTRES = (500.0, 1700.0)

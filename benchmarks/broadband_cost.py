@@ -28,11 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
-from soapy_pwfs.cache import atomic_write_text
 from soapy_pwfs.optics import PolychromaticPyramid, make_geometry
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.geometry import circular_pupil
 from soapy_pwfs.optics.spectral import SpectralSampling
+from soapy_pwfs.runtime.cache import atomic_write_text
 
 OUT = Path(__file__).parent / "results" / "broadband" / "cost.json"
 

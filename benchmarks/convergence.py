@@ -31,9 +31,9 @@ from soapy_pwfs.analysis.convergence import (
     relative_change,
     sensitivity_and_tilt,
 )
-from soapy_pwfs.cache import atomic_write_text
 from soapy_pwfs.optics.geometry import make_geometry
 from soapy_pwfs.optics.pyramid import modulation_radius_lambda_over_d
+from soapy_pwfs.runtime.cache import atomic_write_text
 
 OUT = Path(__file__).parent / "results" / "convergence"
 DEFAULT = Numerics()

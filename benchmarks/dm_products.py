@@ -11,16 +11,16 @@ import time
 
 import numpy as np
 
-from soapy_pwfs.dm import ModalDM, make_kl_modes
-from soapy_pwfs.dm_actuators import (
+from soapy_pwfs.optics.geometry import circular_pupil
+from soapy_pwfs.physics.dm import ModalDM, make_kl_modes
+from soapy_pwfs.physics.dm_actuators import (
     ActuatorDM,
     actuator_kl_basis,
     actuator_positions,
     default_actuators_across,
     influence_matrix,
 )
-from soapy_pwfs.optics.geometry import circular_pupil
-from soapy_pwfs.threads import single_threaded_blas
+from soapy_pwfs.runtime.threads import single_threaded_blas
 
 N_PX, N_MODES, DIAMETER, OBSTRUCTION = 160, 500, 8.0, 0.14
 

@@ -28,7 +28,7 @@ from soapy_pwfs.bench import repeat_ms
 from soapy_pwfs.config import load_config
 from soapy_pwfs.loop import Simulation
 from soapy_pwfs.optics.fft import FFTBackend
-from soapy_pwfs.threads import single_threaded_blas
+from soapy_pwfs.runtime.threads import single_threaded_blas
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -70,7 +70,7 @@ def main() -> None:
     c = new.components
     with tempfile.TemporaryDirectory() as folder:
         old_loop = baseline_module(args.baseline, "soapy_pwfs/loop.py", Path(folder))
-        old_sci = baseline_module(args.baseline, "soapy_pwfs/science.py", Path(folder))
+        old_sci = baseline_module(args.baseline, "soapy_pwfs/physics/science.py", Path(folder))
     num = cfg.numerics
     old_science = old_sci.ScienceCamera(
         c.pupil,

@@ -14,9 +14,9 @@ import time
 
 import numpy as np
 
-from soapy_pwfs.cache import WisdomFile
 from soapy_pwfs.optics import PolychromaticPyramid, make_geometry
 from soapy_pwfs.optics.fft import FFTBackend
+from soapy_pwfs.runtime.cache import WisdomFile
 
 D, n_det, k = float(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 g = make_geometry(n_det, k, 4)

@@ -1,4 +1,4 @@
-"""Tests of soapy_pwfs.atmosphere: r0 scaling, von Karman statistics, frozen flow, seeds."""
+"""Tests of soapy_pwfs.physics.atmosphere: r0 scaling, von Karman statistics, frozen flow, seeds."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from aotools.turbulence.infinitephasescreen import PhaseScreenVonKarman
 from aotools.turbulence.slopecovariance import structure_function_vk
 
-from soapy_pwfs.atmosphere import Atmosphere, Layer, r0_at_wavelength
+from soapy_pwfs.physics.atmosphere import Atmosphere, Layer, r0_at_wavelength
 
 FRAME_TIME_S = 1e-3
 PIXEL_SCALE_M = 0.1

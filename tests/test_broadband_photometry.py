@@ -10,9 +10,9 @@ import pytest
 from soapy_pwfs.config.loader import load_config
 from soapy_pwfs.errors import ConfigError, ParameterError
 from soapy_pwfs.optics.spectral import SpectralSampling
-from soapy_pwfs.photometric_bands import STANDARD_BANDS
-from soapy_pwfs.photometry import photons_per_frame
-from soapy_pwfs.source_spectrum import (
+from soapy_pwfs.physics.photometric_bands import STANDARD_BANDS
+from soapy_pwfs.physics.photometry import photons_per_frame
+from soapy_pwfs.physics.source_spectrum import (
     SpectrumTable,
     channel_spectra,
     read_spectrum_csv,

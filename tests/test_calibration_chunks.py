@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from soapy_pwfs.assembly import build, config_from_dict
-from soapy_pwfs.cache import DiskCache
 from soapy_pwfs.loop import Simulation
+from soapy_pwfs.runtime.cache import DiskCache
 from tests.helpers import small
 
 

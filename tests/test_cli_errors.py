@@ -679,12 +679,12 @@ def test_debug_shows_the_traceback(tmp_path):
 
 
 def test_an_internal_error_is_one_line_exit_1(tmp_path, capsys, monkeypatch):
-    import soapy_pwfs.info
+    import soapy_pwfs.interfaces.info
 
     def broken(config):
         raise ZeroDivisionError("boom")
 
-    monkeypatch.setattr(soapy_pwfs.info, "derived_quantities", broken)
+    monkeypatch.setattr(soapy_pwfs.interfaces.info, "derived_quantities", broken)
     assert cli.main(["info", good(tmp_path)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "internal error: ZeroDivisionError: boom" in err[0]
@@ -695,7 +695,7 @@ def test_a_number_without_a_dot_is_a_number(tmp_path, capsys):
     """YAML 1.1 reads 1e-6 as text; on the command line and in files it is a float."""
     from soapy_pwfs.assembly import load_config
 
-    assert cli._parse_overrides(["photometry.throughput=1e-6"]) == {"photometry.throughput": 1e-6}
+    assert cli.parse_overrides(["photometry.throughput=1e-6"]) == {"photometry.throughput": 1e-6}
     path = tmp_path / "e.yaml"
     path.write_text(yaml.safe_dump(small()) + "")
     cfg = load_config(path, {"photometry.throughput": "5e-1", "loop.frames": "2e2"})
@@ -706,7 +706,7 @@ def test_a_number_without_a_dot_is_a_number(tmp_path, capsys):
 
 def test_stray_files_in_a_sweep_folder_are_reported_not_fatal(tmp_path):
     """A note or a torn file among the points is ignored (one warning), never a traceback."""
-    from soapy_pwfs.experiments.sweep_resume import _finished
+    from soapy_pwfs.experiments.sweep_resume import finished_points
 
     points = tmp_path / "points"
     points.mkdir()
@@ -715,7 +715,7 @@ def test_stray_files_in_a_sweep_folder_are_reported_not_fatal(tmp_path):
     (points / "abcdefabcdef.json").write_bytes(b"\xff\xfe")
     (points / "readme.json").write_text("{}")
     lines: list[str] = []
-    assert _finished(tmp_path, lines.append) == {}
+    assert finished_points(tmp_path, lines.append) == {}
     assert len(lines) == 4 and all("warning" in line for line in lines)
 
 
@@ -776,7 +776,7 @@ def test_cache_clear_has_a_help_line(capsys):
 def test_gains_on_a_read_only_run_folder_asks_for_out(tmp_path, capsys, monkeypatch):
     """The run folder cannot be written (read-only archive): one line before any work
     naming --out, and --out elsewhere writes the figures there."""
-    import soapy_pwfs.preflight
+    import soapy_pwfs.interfaces.preflight
 
     run = Path(modal_run(tmp_path, damage="none"))
     rng = np.random.default_rng(0)
@@ -788,14 +788,14 @@ def test_gains_on_a_read_only_run_folder_asks_for_out(tmp_path, capsys, monkeypa
         true_modes_nm=true,
         measured_modes_nm=0.7 * true,
     )
-    real = soapy_pwfs.preflight.probe_writable
+    real = soapy_pwfs.interfaces.preflight.probe_writable
 
     def read_only(folder):
         if Path(folder) == run:
             raise OSError(30, "Read-only file system")
         return real(folder)
 
-    monkeypatch.setattr(soapy_pwfs.preflight, "probe_writable", read_only)
+    monkeypatch.setattr(soapy_pwfs.interfaces.preflight, "probe_writable", read_only)
     assert cli.main(["gains", str(run), "--modes", "1"]) == 2
     err = capsys.readouterr().err
     assert "Read-only file system" in err and "--out" in err and len(err.splitlines()) == 1

@@ -9,7 +9,7 @@ from soapy_pwfs.detectors.mkid import MKIDDetector
 from soapy_pwfs.detectors.photon_stream import PhotonStream
 from soapy_pwfs.optics import PolychromaticPyramid, make_geometry
 from soapy_pwfs.optics.submodulation import SubModulatedPyramid, modulation_slices
-from soapy_pwfs.photometry import photons_per_frame
+from soapy_pwfs.physics.photometry import photons_per_frame
 
 FRAME_S = 1e-3
 

@@ -15,7 +15,6 @@ import math
 
 import pytest
 
-from soapy_pwfs.atmosphere import Atmosphere
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.integrator import Integrator
 from soapy_pwfs.control.modal_gains import ModalGainOptimizer
@@ -32,8 +31,9 @@ from soapy_pwfs.optics.fft import _PLANNER_FLAGS, FFTBackend
 from soapy_pwfs.optics.geometry import circular_pupil, make_geometry
 from soapy_pwfs.optics.polychromatic import PolychromaticPyramid
 from soapy_pwfs.optics.pyramid import default_modulation_points
-from soapy_pwfs.photometry import photons_per_frame
-from soapy_pwfs.science import ScienceCamera
+from soapy_pwfs.physics.atmosphere import Atmosphere
+from soapy_pwfs.physics.photometry import photons_per_frame
+from soapy_pwfs.physics.science import ScienceCamera
 
 
 def _identity(value):

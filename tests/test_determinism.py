@@ -88,9 +88,9 @@ def test_the_kl_basis_is_the_same_made_fresh_read_back_or_uncached(tmp_path):
     """The basis is stored in float32; a run must not depend on whether it was just made
     (it used to keep float64 then), read from the cache, or never cached."""
     from soapy_pwfs.assembly.build import build_dm
-    from soapy_pwfs.cache import DiskCache
     from soapy_pwfs.config import config_from_dict
     from soapy_pwfs.optics.geometry import circular_pupil
+    from soapy_pwfs.runtime.cache import DiskCache
     from tests.helpers import small
 
     config = config_from_dict(small(dm={"n_modes": 30}))

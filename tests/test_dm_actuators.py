@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from soapy_pwfs.dm_actuators import (
+from soapy_pwfs.optics.geometry import circular_pupil
+from soapy_pwfs.physics.dm_actuators import (
     ActuatorDM,
     actuator_kl_basis,
     actuator_positions,
@@ -17,7 +18,6 @@ from soapy_pwfs.dm_actuators import (
     influence_matrix,
     von_karman_covariance,
 )
-from soapy_pwfs.optics.geometry import circular_pupil
 
 N_PX, DIAMETER, OBSTRUCTION, N_MODES = 96, 8.0, 0.14, 150
 
@@ -176,7 +176,7 @@ def test_the_actuator_mirror_closes_the_loop_as_the_kl_mirror_does():
 
 def test_info_names_the_actuator_mirror():
     from soapy_pwfs.assembly import load_plan
-    from soapy_pwfs.info import derived_quantities, info_lines
+    from soapy_pwfs.interfaces.info import derived_quantities, info_lines
 
     plan = load_plan(Path(__file__).parents[1] / "conf" / "elt_xao_mkid.yaml")
     text = "\n".join(info_lines(plan, derived_quantities(plan), "elt_xao_mkid"))

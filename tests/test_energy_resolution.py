@@ -112,19 +112,19 @@ def test_noise_gain_physics(tmp_path, monkeypatch):
     assert row_problem(stored) is not None
     # a run at another magnitude stopped before its Markdown: the folder's files say
     # which run made each of them (before: a CSV without magnitude beside the old MD)
-    import soapy_pwfs.cache
+    import soapy_pwfs.runtime.cache
 
-    real = soapy_pwfs.cache.atomic_write_text
+    real = soapy_pwfs.runtime.cache.atomic_write_text
 
     def stopped_at_the_markdown(path, text):
         if path.name == "noise_gain.md":
             raise KeyboardInterrupt
         real(path, text)
 
-    monkeypatch.setattr(soapy_pwfs.cache, "atomic_write_text", stopped_at_the_markdown)
+    monkeypatch.setattr(soapy_pwfs.runtime.cache, "atomic_write_text", stopped_at_the_markdown)
     with pytest.raises(KeyboardInterrupt):
         write_noise_table(list(faint.values()), study, tmp_path / "out", 9.5, write_row)
-    monkeypatch.setattr(soapy_pwfs.cache, "atomic_write_text", real)
+    monkeypatch.setattr(soapy_pwfs.runtime.cache, "atomic_write_text", real)
     out = tmp_path / "out"
     csv_stamp = (out / "noise_gain.csv").read_text().splitlines()[0]
     md_stamp = (out / "noise_gain.md").read_text().strip().splitlines()[-1]

@@ -217,3 +217,25 @@ def test_a_broken_entry_point_is_named_when_its_member_is_asked_for(tmp_path):
     done = run_cli(env, "info", str(write(tmp_path / "bad.yaml", bad)))
     assert done.returncode == 2
     assert "wfs.type" in done.stderr and "broken (toy_members.no_such_module" in done.stderr
+
+
+@pytest.mark.slow
+def test_a_key_of_another_detector_type_is_refused_in_soapy(tmp_path):
+    """``dead_time_us: 10`` with ``detector: CCD`` names the key (at its MKID default it
+    is harmless, as in soapy_pwfs's own YAML)."""
+    sp = pytest.importorskip("soapy_pwfs.soapy_plugin")
+    conf = ROOT / "conf" / "soapy" / "mkid_pwfs.yaml"
+    quick = {"pupilSize": 32, "Telescope.telDiam": 2.0, "WFS.0.nxSubaps": 16,
+             "DM.0.nxActuators": 10, "verbosity": 0, "WFS.0.detector": "CCD",
+             "WFS.0.scheme": "summed"}  # fmt: skip
+    sp.register()
+    try:
+        sim = sp.load_sim(conf, {**quick, "WFS.0.dead_time_us": 10.0})
+        with pytest.raises(sp.SoapyPluginError) as info:
+            sim.aoinit()
+        assert info.value.key == "WFS.0.dead_time_us" and "mkid" in info.value.reason
+        sim = sp.load_sim(conf, {**quick, "WFS.0.dead_time_us": 0.0})
+        sim.aoinit()
+        assert sim.wfss[0].plan.config.detector.type == "ccd"
+    finally:
+        sp.unregister()

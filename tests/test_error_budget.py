@@ -18,9 +18,9 @@ from soapy_pwfs.analysis.error_budget import (
     spectra_for_figure,
 )
 from soapy_pwfs.control.synthetic_loop import ar1_sequences, simulate_modal_loop
-from soapy_pwfs.dm import ModalDM, make_kl_modes
 from soapy_pwfs.optics.geometry import circular_pupil
-from soapy_pwfs.science import ScienceCamera
+from soapy_pwfs.physics.dm import ModalDM, make_kl_modes
+from soapy_pwfs.physics.science import ScienceCamera
 
 FS = 1000.0
 FRAMES, MODES, BURN = 8192, 24, 500

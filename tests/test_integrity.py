@@ -25,7 +25,7 @@ from soapy_pwfs.experiments.paper_definition import load_paper_figure, sweep_var
 from soapy_pwfs.experiments.paper_sweep import paper_sweep_points
 from soapy_pwfs.experiments.sweep import run_sweep
 from soapy_pwfs.experiments.sweep_grid import expand_grid
-from soapy_pwfs.experiments.sweep_point import _point_config, fingerprint
+from soapy_pwfs.experiments.sweep_point import fingerprint, point_config
 from soapy_pwfs.experiments.sweep_store import seal_store
 from tests.helpers import small
 
@@ -193,7 +193,7 @@ def test_every_paper_grid_value_holds_in_the_configuration_that_runs():
             for key, value in fig.overrides.items():
                 apply_override(base, key, value)
             for point in expand_grid({}, sweep_variants(fig), [1]):
-                resolved = config_to_dict(_point_config(base, point, fig.frames))
+                resolved = config_to_dict(point_config(base, point, fig.frames))
                 assert override_mismatch(resolved, point.overrides) is None, (path, point)
 
 
@@ -216,7 +216,7 @@ def test_a_large_grid_reports_its_size_and_validation_progress(tmp_path, monkeyp
         def stop(*args, **kwargs):
             raise KeyboardInterrupt
 
-        monkeypatch.setattr(sweep_module, "_run_serial", stop)
+        monkeypatch.setattr(sweep_module, "run_serial", stop)
         run_sweep(
             _config(tmp_path),
             {"control.gain": [0.2, 0.3, 0.4]},

@@ -77,7 +77,7 @@ def test_modulation_spacing_rule():
 
 def test_accuracy_profile_fills_unset_keys_and_keeps_explicit_ones():
     from soapy_pwfs.config.profiles import NUMERICS_PROFILES
-    from soapy_pwfs.info import derived_quantities
+    from soapy_pwfs.interfaces.info import derived_quantities
 
     default = config_from_dict({"wfs": {"wavelengths_nm": [500, 1700]}})
     assert default.wfs.focal_sampling is None and default.wfs.pupil_edge == "binary"

@@ -6,9 +6,9 @@ import numpy as np
 
 from soapy_pwfs.analysis.optical_gains import optical_gains, run_optical_gains
 from soapy_pwfs.assembly import config_from_dict
-from soapy_pwfs.info import derived_quantities
+from soapy_pwfs.interfaces.info import derived_quantities
+from soapy_pwfs.interfaces.outputs import write_run
 from soapy_pwfs.loop import Simulation
-from soapy_pwfs.outputs import write_run
 from tests.helpers import small
 
 

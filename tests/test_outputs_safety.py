@@ -22,7 +22,7 @@ import pytest
 import yaml
 
 from soapy_pwfs import cli
-from soapy_pwfs.cache import DiskCache, WisdomFile, hash_inputs
+from soapy_pwfs.runtime.cache import DiskCache, WisdomFile, hash_inputs
 from tests.helpers import small
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -103,8 +103,8 @@ def test_a_sigterm_whose_raise_a_callback_dropped_still_stops_the_loop(
 ):
     # Python drops an exception raised in a ctypes callback (numba's compiler cache
     # calls llvmlite that way): the run then went on for its whole length (CI, 2026-12)
-    from soapy_pwfs import stop_requests
     from soapy_pwfs.loop.reconstruction import Reconstruction
+    from soapy_pwfs.runtime import stop_requests
 
     estimate = Reconstruction.estimate
 
@@ -123,7 +123,7 @@ def test_a_sigterm_whose_raise_a_callback_dropped_still_stops_the_loop(
 
 
 def test_a_second_sweep_into_one_folder_is_refused_naming_the_first(tmp_path, capsys):
-    from soapy_pwfs.cache import exclusive_lock
+    from soapy_pwfs.runtime.cache import exclusive_lock
 
     out = tmp_path / "sweep"
     out.mkdir()
@@ -136,16 +136,16 @@ def test_a_second_sweep_into_one_folder_is_refused_naming_the_first(tmp_path, ca
 
 
 def test_a_second_ctrl_c_while_writing_keeps_the_frames(tmp_path, monkeypatch, capsys):
-    import soapy_pwfs.outputs
+    import soapy_pwfs.interfaces.outputs
 
-    write_files = soapy_pwfs.outputs._write_files
+    write_files = soapy_pwfs.interfaces.outputs._write_files
 
     def interrupted_write(*args, **kwargs):
         os.kill(os.getpid(), signal.SIGINT)  # the user presses Ctrl-C again
         time.sleep(0.05)
         write_files(*args, **kwargs)
 
-    monkeypatch.setattr(soapy_pwfs.outputs, "_write_files", interrupted_write)
+    monkeypatch.setattr(soapy_pwfs.interfaces.outputs, "_write_files", interrupted_write)
     out = tmp_path / "run"
     status = cli.main(["run", _config(tmp_path), "--out", str(out), "--no-figures"])
     err = capsys.readouterr().err

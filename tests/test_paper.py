@@ -13,7 +13,7 @@ from soapy_pwfs.assembly import resolve
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.experiments.paper import run_paper_figure
 from soapy_pwfs.experiments.paper_definition import (
-    _config_for,
+    config_for,
     load_paper_figure,
     sweep_variants,
 )
@@ -47,10 +47,10 @@ def test_every_run_of_every_definition_is_valid_and_unwarned(path, profile):
     if fig.kind == "sweep":
         assert fig.x_values and fig.variants
         for body in sweep_variants(fig).values():
-            config = _config_for(fig, {k: v for k, v in body.items()})
+            config = config_for(fig, {k: v for k, v in body.items()})
             assert resolve(config).warnings == (), (path.name, body)
     else:
-        assert resolve(_config_for(fig)).warnings == ()
+        assert resolve(config_for(fig)).warnings == ()
     if profile == "full" and fig.kind == "sweep":
         assert fig.seeds == 4  # the paper's four atmospheres
 

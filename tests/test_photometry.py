@@ -1,4 +1,4 @@
-"""Physics checks of soapy_pwfs.photometry (magnitude -> photons per WFS frame)."""
+"""Physics checks of soapy_pwfs.physics.photometry (magnitude -> photons per WFS frame)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,13 @@ import aotools
 import numpy as np
 import pytest
 
-from soapy_pwfs.photometric_bands import STANDARD_BANDS, zero_point_photons_s_m2_um
-from soapy_pwfs.photometry import collecting_area_m2, magnitude_for_photons, photons_per_frame
-from soapy_pwfs.source_spectrum import MODELS, SpectrumTable
+from soapy_pwfs.physics.photometric_bands import STANDARD_BANDS, zero_point_photons_s_m2_um
+from soapy_pwfs.physics.photometry import (
+    collecting_area_m2,
+    magnitude_for_photons,
+    photons_per_frame,
+)
+from soapy_pwfs.physics.source_spectrum import MODELS, SpectrumTable
 
 # The paper's telescope: 8 m, 14 % central obstruction, 1 kHz loop.
 TELESCOPE = {"diameter_m": 8.0, "central_obstruction": 0.14, "frame_time_s": 1.0e-3}

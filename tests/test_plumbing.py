@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 import soapy_pwfs.loop.modal_telemetry
-from soapy_pwfs import cache
 from soapy_pwfs.assembly import config_from_dict
 from soapy_pwfs.loop import Simulation
 from soapy_pwfs.optics.geometry import circular_pupil
-from soapy_pwfs.science import ScienceCamera
+from soapy_pwfs.physics.science import ScienceCamera
+from soapy_pwfs.runtime import cache
 from tests.helpers import small
 
 ROOT = pathlib.Path(__file__).resolve().parents[1] / "soapy_pwfs"
@@ -32,7 +32,7 @@ def _modules(folder: str):
 def test_kernels_import_nothing_from_the_package_above(folder):
     # errors and compiled (numba's decorator with its cache fallback) are leaves: they
     # import nothing of the package (checked below)
-    allowed = {f"soapy_pwfs.{folder}", "soapy_pwfs.errors", "soapy_pwfs.compiled"}
+    allowed = {f"soapy_pwfs.{folder}", "soapy_pwfs.errors", "soapy_pwfs.runtime.compiled"}
     offenders = []
     for path, tree in _modules(folder):
         for node in ast.walk(tree):
@@ -49,20 +49,34 @@ def test_kernels_import_nothing_from_the_package_above(folder):
     assert not offenders, offenders
 
 
-@pytest.mark.parametrize("leaf", ["errors.py", "compiled.py"])
-def test_the_kernels_leaves_import_nothing_of_the_package(leaf):
-    tree = ast.parse((ROOT / leaf).read_text())
+def _package_imports(path: pathlib.Path) -> list[str]:
+    tree = ast.parse(path.read_text())
     names = [
         n.module if isinstance(n, ast.ImportFrom) else a.name
         for n in ast.walk(tree)
         if isinstance(n, ast.Import | ast.ImportFrom)
         for a in (n.names if isinstance(n, ast.Import) else [None])
     ]
-    assert not [m for m in names if m and m.startswith("soapy_pwfs")], names
+    return [m for m in names if m and m.startswith("soapy_pwfs")]
+
+
+def test_the_ground_floor_imports_nothing_above_it():
+    """errors.py imports nothing of the package; runtime/ (the cache, the compiled
+    kernels' switch, threads, stop requests, telemetry) only errors and itself
+    (docs/design.md, section 1)."""
+    assert not _package_imports(ROOT / "errors.py")
+    modules = sorted((ROOT / "runtime").glob("*.py"))
+    assert {m.name for m in modules} >= {"cache.py", "compiled.py", "threads.py"}
+    above = {
+        m.name: [i for i in _package_imports(m)
+                 if i != "soapy_pwfs.errors" and not i.startswith("soapy_pwfs.runtime")]
+        for m in modules
+    }  # fmt: skip
+    assert not any(above.values()), above
 
 
 def test_optics_reads_and_writes_no_files():
-    """FFT wisdom crosses into optics as bytes; the files are soapy_pwfs.cache's."""
+    """FFT wisdom crosses into optics as bytes; the files are soapy_pwfs.runtime.cache's."""
     offenders = []
     for path, tree in _modules("optics"):
         for node in ast.walk(tree):
@@ -202,14 +216,14 @@ def test_the_long_exposure_is_the_mean_of_the_centred_psfs():
 def test_a_figure_that_fails_to_save_leaves_no_file(tmp_path):
     import matplotlib.pyplot as plt
 
-    from soapy_pwfs.analysis.figures import _save
+    from soapy_pwfs.analysis.figures import save_and_close
 
     fig, ax = plt.subplots()
     ax.plot([0, 1], [0, 1])
-    _save(fig, tmp_path / "ok.png")
+    save_and_close(fig, tmp_path / "ok.png")
     assert (tmp_path / "ok.png").read_bytes()[:4] == b"\x89PNG"
     fig, ax = plt.subplots()
     ax.set_title("$\\frac{$")  # mathtext that cannot be parsed: savefig raises
     with pytest.raises(ValueError):
-        _save(fig, tmp_path / "bad.png")
+        save_and_close(fig, tmp_path / "bad.png")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.png"]

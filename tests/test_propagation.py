@@ -179,7 +179,7 @@ def test_frame_builder_counts_the_points_the_optics_build():
     spacing included (they used to ignore wfs.modulation_spacing_lambda_over_d)."""
     from soapy_pwfs.assembly import resolve
     from soapy_pwfs.assembly.build import build_optics
-    from soapy_pwfs.info import derived_quantities
+    from soapy_pwfs.interfaces.info import derived_quantities
 
     plan = resolve(
         config_from_dict(

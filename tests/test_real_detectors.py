@@ -335,7 +335,7 @@ def test_a_configuration_that_overrides_its_preset_says_so():
 
 
 def test_info_states_the_detector_realism():
-    from soapy_pwfs.info import derived_quantities
+    from soapy_pwfs.interfaces.info import derived_quantities
 
     today = derived_quantities(plan_from_dict(small(detector={"preset": "mkid_today"})))
     d = today["detector"]

@@ -15,8 +15,8 @@ import yaml
 
 from soapy_pwfs import cli
 from soapy_pwfs.assembly import config_from_dict
-from soapy_pwfs.cache import DiskCache, atomic_writer, hash_inputs
 from soapy_pwfs.loop import Simulation
+from soapy_pwfs.runtime.cache import DiskCache, atomic_writer, hash_inputs
 from tests.helpers import small
 
 # --- zero and near-zero flux -------------------------------------------------------------
@@ -180,9 +180,9 @@ def test_a_damaged_cache_entry_is_discarded_with_one_warning(tmp_path, caplog, d
     loaded = cache.load("interaction", KEY, shapes={"interaction": (4, 3)})
     assert np.array_equal(loaded["interaction"], arrays["interaction"])
     damage(path)
-    with caplog.at_level(logging.WARNING, logger="soapy_pwfs.cache"):
+    with caplog.at_level(logging.WARNING, logger="soapy_pwfs.runtime.cache"):
         assert cache.load("interaction", KEY, shapes={"interaction": (4, 3)}) is None
-    records = [r for r in caplog.records if r.name == "soapy_pwfs.cache"]
+    records = [r for r in caplog.records if r.name == "soapy_pwfs.runtime.cache"]
     assert len(records) == 1 and "\n" not in records[0].getMessage()
     assert f"interaction_{KEY}.npz" in records[0].getMessage()
     assert not path.exists()  # discarded, so the next run recomputes and rewrites it
@@ -212,14 +212,14 @@ def test_a_damaged_cached_matrix_is_recomputed_by_the_build(tmp_path, caplog):
 
 
 def test_a_failed_cache_write_leaves_no_temporary(tmp_path, monkeypatch, caplog):
-    import soapy_pwfs.cache
+    import soapy_pwfs.runtime.cache
 
     def full_disk(path, data):
         with atomic_writer(path) as handle:
             handle.write(data[:10])
             raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(soapy_pwfs.cache, "atomic_write_bytes", full_disk)
+    monkeypatch.setattr(soapy_pwfs.runtime.cache, "atomic_write_bytes", full_disk)
     with caplog.at_level(logging.WARNING):
         DiskCache(tmp_path).save("kl", "x", modes=np.ones(5))
     assert list(tmp_path.iterdir()) == []
@@ -247,7 +247,7 @@ def _run_cfg(tmp_path, frames=12):
 def test_a_failure_while_writing_leaves_nothing_that_looks_complete(tmp_path, monkeypatch, capsys):
     """Full disk while saving the telemetry: exit 3, no run folder and no staging folder;
     the same command then works."""
-    import soapy_pwfs.outputs
+    import soapy_pwfs.interfaces.outputs
 
     cfg, out = _run_cfg(tmp_path), tmp_path / "run"
     real = np.savez_compressed
@@ -256,14 +256,14 @@ def test_a_failure_while_writing_leaves_nothing_that_looks_complete(tmp_path, mo
         real(path, **arrays)
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(soapy_pwfs.outputs.np, "savez_compressed", full_disk)
+    monkeypatch.setattr(soapy_pwfs.interfaces.outputs.np, "savez_compressed", full_disk)
     assert cli.main(["run", cfg, "--out", str(out), "--no-figures"]) == 3
     err = capsys.readouterr().err
     assert "No space left on device" in err and str(out) in err and "Traceback" not in err
     rescued = json.loads(err.split("its summary: ", 1)[1].splitlines()[0])
     assert 0 < rescued["long_exposure_strehl"] <= 1 and rescued["out"] == str(out)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["small.yaml"]
-    monkeypatch.setattr(soapy_pwfs.outputs.np, "savez_compressed", real)
+    monkeypatch.setattr(soapy_pwfs.interfaces.outputs.np, "savez_compressed", real)
     assert cli.main(["run", cfg, "--out", str(out), "--no-figures"]) == 0
     assert (out / "summary.json").exists()
 
@@ -284,12 +284,14 @@ def test_a_disk_too_full_for_the_run_folder_is_refused_before_set_up(tmp_path, m
     """The free space is checked against the run folder's size before anything runs."""
     import collections
 
+    import soapy_pwfs.interfaces.outputs
     import soapy_pwfs.loop
-    import soapy_pwfs.outputs
 
     usage = collections.namedtuple("usage", "total used free")
     monkeypatch.setattr(
-        soapy_pwfs.outputs.shutil, "disk_usage", lambda path: usage(2**30, 2**30 - 2**20, 2**20)
+        soapy_pwfs.interfaces.outputs.shutil,
+        "disk_usage",
+        lambda path: usage(2**30, 2**30 - 2**20, 2**20),
     )
 
     def no_set_up(*args, **kwargs):
@@ -305,7 +307,7 @@ def test_a_disk_too_full_for_the_run_folder_is_refused_before_set_up(tmp_path, m
 def test_the_run_folder_size_estimate_bounds_the_written_folder(tmp_path):
     """An upper bound, and not a loose one: the telemetry arrays are most of it."""
     from soapy_pwfs.assembly import load_config
-    from soapy_pwfs.outputs import RUN_FOLDER_FIXED_BYTES, run_folder_bytes
+    from soapy_pwfs.interfaces.outputs import RUN_FOLDER_FIXED_BYTES, run_folder_bytes
 
     cfg, out = _run_cfg(tmp_path, frames=60), tmp_path / "run"
     assert cli.main(["run", cfg, "--out", str(out), "--seed", "1"]) == 0
@@ -318,7 +320,7 @@ def test_the_run_folder_size_estimate_bounds_the_written_folder(tmp_path):
 
 
 def test_a_killed_writer_leaves_its_staging_folder_cleaned_next_time(tmp_path):
-    from soapy_pwfs.outputs import check_run_folder
+    from soapy_pwfs.interfaces.outputs import check_run_folder
 
     dead = tmp_path / ".run.999999999.abcd.partial"
     dead.mkdir()
@@ -383,9 +385,9 @@ def test_a_run_stopped_during_burn_in_exits_130_with_null_statistics(tmp_path, m
 def test_a_failed_wisdom_write_leaves_no_temporary(tmp_path, monkeypatch):
     import os
 
-    import soapy_pwfs.cache
-    from soapy_pwfs.cache import WisdomFile
+    import soapy_pwfs.runtime.cache
     from soapy_pwfs.optics.fft import HAVE_PYFFTW, FFTBackend
+    from soapy_pwfs.runtime.cache import WisdomFile
 
     if not HAVE_PYFFTW:
         pytest.skip("no pyfftw")
@@ -405,7 +407,7 @@ def test_a_failed_wisdom_write_leaves_no_temporary(tmp_path, monkeypatch):
             self.handle.write(data[:5])
             raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(soapy_pwfs.cache.os, "fdopen", lambda *a: FullDisk(real_fdopen(*a)))
+    monkeypatch.setattr(soapy_pwfs.runtime.cache.os, "fdopen", lambda *a: FullDisk(real_fdopen(*a)))
     # measure: estimate plans never touch wisdom (they must not depend on it)
     backend = FFTBackend(threads=1, planner="measure", wisdom=WisdomFile(tmp_path / "w.bin"))
     backend.plan((1, 8, 8), forward=True)  # plans, then tries to save the wisdom
@@ -413,8 +415,8 @@ def test_a_failed_wisdom_write_leaves_no_temporary(tmp_path, monkeypatch):
 
 
 def test_wisdom_round_trips_through_its_file(tmp_path):
-    from soapy_pwfs.cache import WisdomFile
     from soapy_pwfs.optics import fft
+    from soapy_pwfs.runtime.cache import WisdomFile
 
     if not fft.HAVE_PYFFTW:
         pytest.skip("no pyfftw")
@@ -426,8 +428,8 @@ def test_wisdom_round_trips_through_its_file(tmp_path):
 
 
 def test_damaged_wisdom_is_ignored(tmp_path):
-    from soapy_pwfs.cache import WisdomFile
     from soapy_pwfs.optics.fft import HAVE_PYFFTW, FFTBackend, import_wisdom
+    from soapy_pwfs.runtime.cache import WisdomFile
 
     if not HAVE_PYFFTW:
         pytest.skip("no pyfftw")
@@ -471,17 +473,17 @@ def test_plot_accepts_a_run_stopped_during_burn_in(tmp_path):
 def test_an_unwritable_cache_degrades_to_no_cache(tmp_path, monkeypatch, caplog, command):
     """SOAPY_PWFS_CACHE naming a file (or a folder that cannot be written): the command
     does its work and exits 0, with one warning naming the variable to change."""
-    import soapy_pwfs.cache
+    import soapy_pwfs.runtime.cache
 
     blocker = tmp_path / "not-a-folder"
     blocker.write_text("x")
     monkeypatch.setenv("SOAPY_PWFS_CACHE", str(blocker))
-    monkeypatch.setattr(soapy_pwfs.cache, "_unusable_roots_warned", set(), raising=False)
+    monkeypatch.setattr(soapy_pwfs.runtime.cache, "_unusable_roots_warned", set(), raising=False)
     cfg, out = _run_cfg(tmp_path), tmp_path / "run"
     args = [command, cfg] + (["--out", str(out), "--no-figures"] if command == "run" else [])
-    with caplog.at_level(logging.WARNING, logger="soapy_pwfs.cache"):
+    with caplog.at_level(logging.WARNING, logger="soapy_pwfs.runtime.cache"):
         assert cli.main(args) == 0
-    warnings_seen = [r.getMessage() for r in caplog.records if r.name == "soapy_pwfs.cache"]
+    warnings_seen = [r.getMessage() for r in caplog.records if r.name == "soapy_pwfs.runtime.cache"]
     assert len(warnings_seen) == 1 and "SOAPY_PWFS_CACHE" in warnings_seen[0], warnings_seen
     assert blocker.read_text() == "x"
     if command == "run":

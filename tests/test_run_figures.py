@@ -17,7 +17,7 @@ def _run(tmp_path, monkeypatch):
         shown[path.name] = fig.axes
         figures.plt.close(fig)
 
-    monkeypatch.setattr(figures, "_save", keep)
+    monkeypatch.setattr(figures, "save_and_close", keep)
     cfg = SimpleNamespace(
         name="two_band",
         loop=SimpleNamespace(burn_in_frames=2),

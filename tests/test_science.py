@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from soapy_pwfs.optics.geometry import circular_pupil
-from soapy_pwfs.science import ScienceCamera
+from soapy_pwfs.physics.science import ScienceCamera
 
 
 def smooth_opd(n, rms_nm, seed):

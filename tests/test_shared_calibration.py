@@ -9,8 +9,8 @@ import pytest
 from soapy_pwfs.assembly import resolve
 from soapy_pwfs.assembly.build import build, calibration_key
 from soapy_pwfs.assembly.shared_calibration import calibrate_together, optics_key
-from soapy_pwfs.cache import DiskCache
 from soapy_pwfs.config.loader import config_from_dict
+from soapy_pwfs.runtime.cache import DiskCache
 from tests.helpers import small
 
 #: Four channels of 150 nm over 900-1500 nm, binned two ways.

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from soapy_pwfs import shipped
 from soapy_pwfs.errors import ConfigError
+from soapy_pwfs.interfaces import shipped
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
@@ -308,10 +308,10 @@ def test_a_clone_path_outside_the_clone_points_to_the_shipped_name(tmp_path, mon
 def test_examples_onto_a_full_disk_leaves_nothing(tmp_path, monkeypatch, capsys):
     """The disk fills half way through `examples --all`: exit 3 and the folder as it was
     (before: the files copied so far and a 0-byte YAML, which info ran as the defaults)."""
-    import soapy_pwfs.cache
+    import soapy_pwfs.runtime.cache
     from soapy_pwfs import cli
 
-    real, calls = soapy_pwfs.cache.atomic_write_bytes, []
+    real, calls = soapy_pwfs.runtime.cache.atomic_write_bytes, []
 
     def fills_up(path, data):
         calls.append(path)
@@ -319,7 +319,7 @@ def test_examples_onto_a_full_disk_leaves_nothing(tmp_path, monkeypatch, capsys)
             raise OSError(28, "No space left on device")
         real(path, data)
 
-    monkeypatch.setattr("soapy_pwfs.shipped.atomic_write_bytes", fills_up)
+    monkeypatch.setattr("soapy_pwfs.interfaces.shipped.atomic_write_bytes", fills_up)
     out = tmp_path / "mine"
     out.mkdir()
     (out / "notes.txt").write_text("kept")

@@ -324,9 +324,26 @@ def test_conditioning_for_count_zeroes_exactly_that_many():
 
 
 def test_every_plugin_key_is_documented():
+    """The plug-in's own keys in docs/soapy.md; every shipped member's keys, which the
+    plug-in reads from the member's settings, in docs/configuration.md."""
+    from soapy_pwfs.soapy_plugin.members import FAMILIES, member_keys
+
     text = (ROOT / "docs" / "soapy.md").read_text()
     missing = [k.name for k in sp.PLUGIN_KEYS if f"| `{k.name}` |" not in text]
     assert not missing
+    reference = (ROOT / "docs" / "configuration.md").read_text()
+    shipped = [
+        key
+        for section, registry in FAMILIES.items()
+        for name in registry.names(builtin_only=True)
+        for key in member_keys(section, registry.get(name).Config)
+    ]
+    assert {k.name for k in shipped} >= {"dead_time_us", "modulation_arcsec", "read_noise_e"}
+    assert not [k.our_key for k in shipped if f"`{k.our_key}`" not in reference]
+    aliased = {k.soapy for k in shipped if k.use != "plugin"}
+    assert aliased == {"amplitude_modulation", "nb_modulation", "pupil_separation",
+                       "nxSubaps", "eReadNoise", "photonNoise"}  # fmt: skip
+    assert not [name for name in aliased if f"`{name}`" not in text]
 
 
 @pytest.mark.slow

@@ -10,14 +10,9 @@ import yaml
 
 from soapy_pwfs import cli
 from soapy_pwfs.errors import ConfigError
-from soapy_pwfs.experiments import detector_trade
-from soapy_pwfs.experiments.detector_trade import (
-    equal_noise_magnitude,
-    joint_variants,
-    layout_variants,
-    load_trade_study,
-    shift_table,
-)
+from soapy_pwfs.experiments import detector_trade, trade_tables
+from soapy_pwfs.experiments.detector_trade import joint_variants, layout_variants, load_trade_study
+from soapy_pwfs.experiments.trade_tables import equal_noise_magnitude, shift_table
 from tests.helpers import small
 
 STUDY = {
@@ -169,7 +164,7 @@ def test_shifts_against_another_layout_and_a_floor_never_reached(tmp_path):
             rows.append({"variant": variant, "star": "A0", "magnitude": mag, "noise_nm2": noise})
     against = shift_table(rows, study, reference="emccd+eapd")
     assert against[("ideal", "A0")][9.0] == pytest.approx(2.5 * math.log10(2.0))
-    lines = detector_trade.format_shift_table(rows, study, "emccd+eapd")
+    lines = trade_tables.format_shift_table(rows, study, "emccd+eapd")
     assert "against `emccd+eapd`" in lines[0]
     (goal,) = [line for line in lines if line.startswith("| mkid@mkid_goal")]
     assert "never (floor 5e+06 nm^2)" in goal

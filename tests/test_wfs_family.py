@@ -20,14 +20,14 @@ import pytest
 
 from soapy_pwfs.assembly import config_from_dict, resolve
 from soapy_pwfs.assembly.build import build
-from soapy_pwfs.atmosphere import r0_at_wavelength
 from soapy_pwfs.config.registry import WAVEFRONT_SENSORS
 from soapy_pwfs.config.schema import SimulationConfig, WFSConfig, spec
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.families import SensorOptics, SignalModel, WavefrontSensorMember
-from soapy_pwfs.info import derived_quantities, info_lines
+from soapy_pwfs.interfaces.info import derived_quantities, info_lines
 from soapy_pwfs.loop import Simulation
 from soapy_pwfs.optics.geometry import circular_pupil
+from soapy_pwfs.physics.atmosphere import r0_at_wavelength
 
 # --- the toy: settings, optics, signals, member, one registration
 

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtri
 
-from soapy_pwfs.detectors.energy import _FWHM_PER_SIGMA, _bin_probabilities, resolving_power_at
+from soapy_pwfs.detectors.energy import FWHM_PER_SIGMA, bin_probabilities, resolving_power_at
 from soapy_pwfs.errors import ParameterError
 
 BINNINGS = ("equal_offset", "equal_width")
@@ -155,7 +155,7 @@ def bin_spread(
         probability = np.zeros((lam.size, n_bins))
         probability[np.arange(lam.size), index] = 1.0
     else:
-        probability = _bin_probabilities(
+        probability = bin_probabilities(
             lam, measured_edges, resolving_power, reference_wavelength_nm, resolution_scaling
         )
     photons = weight[:, None] * probability  # (wavelengths, bins)
@@ -243,7 +243,7 @@ def per_photon_resolving_power(
     lam = np.asarray(wavelengths_nm, dtype=float)
     slope = np.abs(np.gradient(np.asarray(offsets_px, dtype=float), lam))
     z = float(ndtri(0.5 + 0.5 * coverage))
-    needed_here = z * lam * slope / (_FWHM_PER_SIGMA * limit_px)
+    needed_here = z * lam * slope / (FWHM_PER_SIGMA * limit_px)
     # R scales as resolving_power_at(lambda, R0) = R0 f(lambda): R0 >= needed / f.
     scale = resolving_power_at(lam, 1.0, reference_wavelength_nm, resolution_scaling)  # type: ignore[arg-type]
     return float(np.max(needed_here / scale))

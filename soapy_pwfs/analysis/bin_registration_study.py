@@ -44,7 +44,7 @@ def compute_bin_registration(study: DispersionStudyConfig) -> dict[str, Any]:
     """
     from soapy_pwfs.detectors.energy import resolving_power_at
     from soapy_pwfs.optics.dispersion import pupil_offset_px
-    from soapy_pwfs.source_spectrum import spectral_shape
+    from soapy_pwfs.physics.source_spectrum import spectral_shape
 
     cfg = study.bins
     n = round((cfg.upper_nm - cfg.lower_nm) / GRID_STEP_NM)
@@ -101,7 +101,7 @@ def write_bin_registration(
     study: DispersionStudyConfig, result: dict[str, Any], out: Path
 ) -> list[Path]:
     """``bin_resolving_power.csv``, ``.json`` and ``.png`` in ``out``."""
-    from soapy_pwfs.cache import json_safe
+    from soapy_pwfs.runtime.cache import json_safe
 
     out.mkdir(parents=True, exist_ok=True)
     table = out / "bin_resolving_power.csv"
@@ -162,7 +162,7 @@ def plot_bin_registration(study: DispersionStudyConfig, result: dict[str, Any], 
 
     from soapy_pwfs.analysis.bin_registration import bin_spread, equal_offset_edges
     from soapy_pwfs.detectors.energy import resolving_power_at
-    from soapy_pwfs.source_spectrum import spectral_shape
+    from soapy_pwfs.physics.source_spectrum import spectral_shape
 
     cfg = study.bins
     lam = result["wavelengths_nm"]

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from soapy_pwfs.analysis.error_budget import TERMS
-from soapy_pwfs.analysis.figures import _save
+from soapy_pwfs.analysis.figures import save_and_close
 
 
 def plot_error_budget(budget: Mapping[str, object], path: Path, title: str = "") -> Path:
@@ -47,7 +47,7 @@ def plot_error_budget(budget: Mapping[str, object], path: Path, title: str = "")
     suffix = f" (frames {frames[0]}-{frames[1]})" if frames else ""
     ax.set_title((title or "Error budget") + suffix, fontsize=10)
     ax.set_xlim(0, 1.18 * max(float(v) for v in values if v is not None))
-    _save(fig, path)
+    save_and_close(fig, path)
     return Path(path)
 
 
@@ -97,5 +97,5 @@ def plot_temporal_spectra(
     ax2.set_ylabel("rejection |E|$^2$ (thin)")
     ax.legend(fontsize=7, loc="lower left")
     ax.set_title(title or "Temporal spectra of modal coefficients", fontsize=10)
-    _save(fig, path)
+    save_and_close(fig, path)
     return Path(path)

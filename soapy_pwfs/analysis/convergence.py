@@ -24,11 +24,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from soapy_pwfs.cache import WisdomFile
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.geometry import circular_pupil, make_geometry
 from soapy_pwfs.optics.pyramid import Pyramid, modulation_radius_lambda_over_d
 from soapy_pwfs.optics.slopes import SlopeComputer
+from soapy_pwfs.runtime.cache import WisdomFile
 
 #: The paper's sensor: 8 m, 14 % obstruction, 40 px pupils 4 px apart.
 PAPER_OPTICS = {

@@ -103,7 +103,7 @@ class DispersionStudyConfig:
 
 def load_study(path: str | Path) -> DispersionStudyConfig:
     """Read and check a study YAML (errors name the key)."""
-    from soapy_pwfs.config.loader import _build, read_config_mapping
+    from soapy_pwfs.config.loader import build_section, read_config_mapping
     from soapy_pwfs.config.schema import SimulationConfig
 
     path = Path(path)
@@ -116,7 +116,7 @@ def load_study(path: str | Path) -> DispersionStudyConfig:
             "'soapy_pwfs dispersion' takes a study of prism designs such as "
             "conf/dispersion/designs.yaml",
         )
-    study = _build(DispersionStudyConfig, data)
+    study = build_section(DispersionStudyConfig, data)
     if study.wavelength_max_nm <= study.wavelength_min_nm:
         raise ConfigError("wavelength_max_nm", "must be larger than wavelength_min_nm")
     for c in study.centre_wavelengths_nm:
@@ -207,7 +207,7 @@ def compute_study(study: DispersionStudyConfig) -> dict[str, Any]:
 
 def write_study(study: DispersionStudyConfig, result: dict[str, Any], out: Path) -> list[Path]:
     """Write the offset table (CSV), the usable bands (CSV + JSON) and the figure (PNG)."""
-    from soapy_pwfs.cache import json_safe
+    from soapy_pwfs.runtime.cache import json_safe
 
     out.mkdir(parents=True, exist_ok=True)
     lam = result["wavelengths_nm"]

@@ -278,7 +278,7 @@ def write_noise_table(
     record); default: plain JSON, atomically."""
     import hashlib
 
-    from soapy_pwfs.cache import atomic_write_text
+    from soapy_pwfs.runtime.cache import atomic_write_text
 
     out_dir.mkdir(parents=True, exist_ok=True)
     # an identifier of what the files were made from (the JSON's integrity record is

@@ -8,7 +8,7 @@ with ``phi`` the in-band turbulence, ``m`` the modal estimate and ``e`` everythi
 estimate carries besides ``OG r``: photon noise, aliasing (the out-of-band residual
 seen by the sensor), and the departure of the sensor from a fixed gain (optical-gain
 error, non-linearity). The run's variance is that of the controlled modes (KL modes
-are orthonormal in nm RMS over the pupil, :mod:`soapy_pwfs.dm`, so their squared
+are orthonormal in nm RMS over the pupil, :mod:`soapy_pwfs.physics.dm`, so their squared
 coefficients add up to the variance they carry) plus what lies outside them.
 
 Terms (variances summed over modes, reported as square roots):

@@ -12,10 +12,10 @@ import numpy as np
 
 from soapy_pwfs.assembly.flux import photons_per_band
 from soapy_pwfs.assembly.spectrum import source_spectrum_table
-from soapy_pwfs.cache import atomic_writer
+from soapy_pwfs.runtime.cache import atomic_writer
 
 
-def _save(fig, path: Path) -> None:
+def save_and_close(fig, path: Path) -> None:
     path = Path(path)
     try:
         with atomic_writer(path) as handle:  # a failed write leaves no temporary behind
@@ -54,7 +54,7 @@ def run_figures(out_dir: Path, components, result) -> list[Path]:
         f"mag {cfg.photometry.magnitude:g}"
     )
     paths.append(out_dir / "strehl_vs_time.png")
-    _save(fig, paths[-1])
+    save_and_close(fig, paths[-1])
 
     psf = result.long_exposure_psf
     if psf.size:
@@ -79,7 +79,7 @@ def run_figures(out_dir: Path, components, result) -> list[Path]:
             f"Strehl {result.long_exposure_strehl:.3f}"
         )
         paths.append(out_dir / "psf_long_exposure.png")
-        _save(fig, paths[-1])
+        save_and_close(fig, paths[-1])
 
     last = result.last_frames
     if last.ndim == 3:
@@ -98,7 +98,7 @@ def run_figures(out_dir: Path, components, result) -> list[Path]:
             fig.colorbar(im, ax=ax, fraction=0.046, label="counts")
         fig.tight_layout()
         paths.append(out_dir / "wfs_frames.png")
-        _save(fig, paths[-1])
+        save_and_close(fig, paths[-1])
 
     s = components.control.singular_values
     fig, ax = plt.subplots(figsize=(6, 3.6))
@@ -115,7 +115,7 @@ def run_figures(out_dir: Path, components, result) -> list[Path]:
     ax.set_ylabel("s / s_max")
     ax.set_title("Interaction matrix singular values")
     paths.append(out_dir / "singular_values.png")
-    _save(fig, paths[-1])
+    save_and_close(fig, paths[-1])
     return paths
 
 
@@ -150,7 +150,7 @@ def compare_runs(run_dirs: list[Path], out: Path, smooth: int = 50) -> Path:
     ax1.legend(fontsize=8)
     ax1.grid(alpha=0.3)
     ax2.grid(alpha=0.3)
-    _save(fig, Path(out))
+    save_and_close(fig, Path(out))
     return Path(out)
 
 
@@ -194,5 +194,5 @@ def magnitude_flux_figure(config, out_dir: Path, magnitudes=None) -> list[Path]:
     ax.grid(alpha=0.3, which="both")
     ax.legend()
     png = out_dir / "magnitude_flux.png"
-    _save(fig, png)
+    save_and_close(fig, png)
     return [csv_path, png]

@@ -19,7 +19,7 @@ import numpy as np
 from soapy_pwfs.analysis.error_budget import error_budget, spectra_for_figure
 from soapy_pwfs.assembly.build import Components
 from soapy_pwfs.control.pseudo_open_loop import rebuild_commands
-from soapy_pwfs.telemetry import LoopResult
+from soapy_pwfs.runtime.telemetry import LoopResult
 
 #: Fewest constant-gain frames a budget is made from (two 128-frame PSD segments).
 MIN_BUDGET_FRAMES = 256

@@ -1,7 +1,7 @@
-"""Turn a plan into components (the one builder of DESIGN section 1).
+"""Turn a plan into components (the one builder of docs/design.md, section 1).
 
 Expensive set-up products (KL basis, interaction matrices) are cached on disk under
-:func:`~soapy_pwfs.cache.default_cache_dir` (``$SOAPY_PWFS_CACHE`` or
+:func:`~soapy_pwfs.runtime.cache.default_cache_dir` (``$SOAPY_PWFS_CACHE`` or
 ``~/.cache/soapy_pwfs``), keyed by a hash of exactly the configuration items they
 depend on. Delete the folder (or run ``soapy_pwfs cache --clear``) to clear it.
 """
@@ -19,18 +19,18 @@ import numpy as np
 
 from soapy_pwfs._version import __version__
 from soapy_pwfs.assembly.plan import Plan, resolve
-from soapy_pwfs.atmosphere import Atmosphere, Layer
-from soapy_pwfs.cache import DiskCache, WisdomFile, array_checksum, hash_inputs
 from soapy_pwfs.config.keys import config_key
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.control.reconstructor import ControlMatrix
-from soapy_pwfs.dm import Mirror, ModalDM, make_kl_modes
 from soapy_pwfs.errors import ConfigError, ParameterError
 from soapy_pwfs.families.protocols import Detector, SensorOptics, modulation_points
 from soapy_pwfs.families.sensor import PolychromaticSensor, ProgressCallback
 from soapy_pwfs.optics.fft import FFTBackend
 from soapy_pwfs.optics.geometry import circular_pupil
-from soapy_pwfs.science import ScienceCamera
+from soapy_pwfs.physics.atmosphere import Atmosphere, Layer
+from soapy_pwfs.physics.dm import Mirror, ModalDM, make_kl_modes
+from soapy_pwfs.physics.science import ScienceCamera
+from soapy_pwfs.runtime.cache import DiskCache, WisdomFile, array_checksum, hash_inputs
 
 log = logging.getLogger(__name__)
 
@@ -137,7 +137,7 @@ def calibration_key(plan: Plan) -> str:
     return _hash(calibration_inputs(plan))
 
 
-def _dm_key(config: SimulationConfig) -> dict:
+def dm_key(config: SimulationConfig) -> dict:
     """What the mirror's modes depend on; the KL mirror's key is the one it always had."""
     dm = config.dm
     if dm.basis == "kl":
@@ -169,7 +169,7 @@ def calibration_inputs(plan: Plan) -> dict:
                 "wfs": plan.wfs.cache_key(),
                 "detector": detector.cache_key(),
                 "flux": np.round(flux, 10).tolist(),
-                "dm": _dm_key(config),
+                "dm": dm_key(config),
                 # the reconstructor is left out: every one inverts the same matrix
                 "reduction": plan.scheme.reduction.cache_key(),
                 "pushpull_nm": config.control.pushpull_nm,
@@ -255,7 +255,7 @@ def build_dm(config: SimulationConfig, pupil: np.ndarray, cache: DiskCache) -> M
 
 def build_actuator_dm(config: SimulationConfig, pupil: np.ndarray, cache: DiskCache) -> Mirror:
     """Actuator mirror with the KL basis of its own space (the basis cached on disk)."""
-    from soapy_pwfs.dm_actuators import (
+    from soapy_pwfs.physics.dm_actuators import (
         ActuatorDM,
         actuator_kl_basis,
         actuator_positions,

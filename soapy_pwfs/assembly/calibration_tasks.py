@@ -33,8 +33,8 @@ from soapy_pwfs.assembly.build import (
     calibration_part_inputs,
 )
 from soapy_pwfs.assembly.plan import resolve
-from soapy_pwfs.cache import DiskCache, hash_inputs
 from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.runtime.cache import DiskCache, hash_inputs
 
 Report = Callable[[str], None]
 
@@ -91,7 +91,7 @@ def spread_calibration(
         ``serial`` (here), ``processes`` (a local pool, half the cores), ``dask`` (a
         local Dask cluster) or a Dask scheduler address (``tcp://host:8786``).
     cache_dir : pathlib.Path, optional
-        The client's cache (default :func:`soapy_pwfs.cache.default_cache_dir`); local
+        The client's cache (default :func:`soapy_pwfs.runtime.cache.default_cache_dir`); local
         workers share it, remote ones use their own for the mirror's basis.
     report : callable, optional
         Called with a line per stored chunk.
@@ -161,7 +161,7 @@ def _run_tasks(scheduler, data, todo, worker_cache, store) -> None:
     from dask.distributed import Client, LocalCluster
     from dask.distributed import as_completed as dask_as_completed
 
-    from soapy_pwfs.scheduler_check import check_scheduler
+    from soapy_pwfs.runtime.scheduler_check import check_scheduler
 
     check_scheduler(scheduler)
     cluster = LocalCluster(n_workers=1, threads_per_worker=1) if scheduler == "dask" else None

@@ -13,7 +13,6 @@ import math
 
 import numpy as np
 
-from soapy_pwfs.atmosphere import r0_at_wavelength
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.families.protocols import (
@@ -23,6 +22,7 @@ from soapy_pwfs.families.protocols import (
     WavefrontSensorMember,
 )
 from soapy_pwfs.families.schemes import Scheme, control_pair, scheme_key
+from soapy_pwfs.physics.atmosphere import r0_at_wavelength
 from soapy_pwfs.stream.builders import uses_stream
 
 #: Smallest r0(lambda) / phase pixel for any sensing band. Measured (docs/results.md,
@@ -168,7 +168,7 @@ def check_modes(config: SimulationConfig, n_phase: int) -> None:
 
 def check_actuators(config: SimulationConfig, n_phase: int) -> None:
     """Refuse an actuator mirror too coarse for its modes or too fine for the pixels."""
-    from soapy_pwfs.dm_actuators import actuator_positions, default_actuators_across
+    from soapy_pwfs.physics.dm_actuators import actuator_positions, default_actuators_across
 
     d = config.dm
     across = d.actuators_across or default_actuators_across(d.n_modes)

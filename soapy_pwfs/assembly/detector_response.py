@@ -19,7 +19,7 @@ from soapy_pwfs.config.presets import qe_curve_path, read_preset
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.detectors.qe_curve import QECurve, band_quantum_efficiency
 from soapy_pwfs.errors import ConfigError, ParameterError
-from soapy_pwfs.source_spectrum import SpectralShape, read_two_column_csv
+from soapy_pwfs.physics.source_spectrum import SpectralShape, read_two_column_csv
 
 __all__ = [
     "check_detector_format",

@@ -7,15 +7,15 @@ import numpy as np
 from soapy_pwfs.config.checks import band_widths_nm
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError, ParameterError
-from soapy_pwfs.photometry import photons_per_frame
-from soapy_pwfs.source_spectrum import SpectrumTable
+from soapy_pwfs.physics.photometry import photons_per_frame
+from soapy_pwfs.physics.source_spectrum import SpectrumTable
 
 
 def photons_per_band(config: SimulationConfig, spectrum: SpectrumTable | None = None) -> np.ndarray:
     """Mean photons per frame per band entering the WFS of a configuration.
 
     ``photometry.photons_per_frame`` when given (one per band since the loader), else
-    :func:`~soapy_pwfs.photometry.photons_per_frame` of the guide star (``spectrum``:
+    :func:`~soapy_pwfs.physics.photometry.photons_per_frame` of the guide star (``spectrum``:
     the ``photometry.spectrum_csv`` table of ``model: table``, read by the caller).
 
     Raises

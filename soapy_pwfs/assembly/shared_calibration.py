@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 
 from soapy_pwfs.assembly.build import (
-    _dm_key,
     build_detector,
     build_dm,
     build_optics,
@@ -30,12 +29,13 @@ from soapy_pwfs.assembly.build import (
     calibration_chunks,
     calibration_inputs,
     calibration_part_inputs,
+    dm_key,
 )
 from soapy_pwfs.assembly.plan import Plan, resolve
-from soapy_pwfs.cache import DiskCache, hash_inputs
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.families.protocols import modulation_points
 from soapy_pwfs.families.sensor import PolychromaticSensor, interaction_matrices
+from soapy_pwfs.runtime.cache import DiskCache, hash_inputs
 
 Report = Callable[[str], None]
 
@@ -84,7 +84,7 @@ def optics_key(plan: Plan) -> str:
                     "channels_nm": channels,
                     "channel_widths_nm": widths,
                     "points": list(modulation_points(plan.wfs) or ()),
-                    "dm": _dm_key(config),
+                    "dm": dm_key(config),
                 },
                 default=str,
             )
@@ -114,7 +114,7 @@ def calibrate_together(
     configs : sequence of SimulationConfig
         Any configurations (duplicates and already calibrated ones are skipped).
     cache_dir : pathlib.Path, optional
-        The cache (default :func:`soapy_pwfs.cache.default_cache_dir`).
+        The cache (default :func:`soapy_pwfs.runtime.cache.default_cache_dir`).
     report : callable, optional
         Called with a line per group and per stored chunk.
     min_group : int

@@ -14,7 +14,7 @@ from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.detectors.energy import SpectralChannels
 from soapy_pwfs.errors import ConfigError, ParameterError
 from soapy_pwfs.optics.spectral import SpectralSampling
-from soapy_pwfs.source_spectrum import (
+from soapy_pwfs.physics.source_spectrum import (
     SpectralShape,
     SpectrumTable,
     channel_spectra,

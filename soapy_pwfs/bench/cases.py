@@ -13,16 +13,17 @@ import numpy as np
 from soapy_pwfs.assembly import load_config
 from soapy_pwfs.bench.fft_floor import fft_implementations, honest_floor
 from soapy_pwfs.bench.timing import checked_timings, repeat_ms
-from soapy_pwfs.cache import WisdomFile
+from soapy_pwfs.config.profiles import shortened_burn_in
 from soapy_pwfs.loop import Simulation
 from soapy_pwfs.optics import PolychromaticPyramid, make_geometry
 from soapy_pwfs.optics.fft import FFTBackend
-from soapy_pwfs.threads import single_threaded_blas
+from soapy_pwfs.runtime.cache import WisdomFile
+from soapy_pwfs.runtime.threads import single_threaded_blas
 
 
 def shipped_path(name: str) -> str:
     """Path of a shipped configuration (installed with the package, in a wheel too)."""
-    from soapy_pwfs.shipped import get_shipped
+    from soapy_pwfs.interfaces.shipped import get_shipped
 
     return str(get_shipped(name).path)
 
@@ -169,7 +170,11 @@ def loop_case(
     with tempfile.TemporaryDirectory() as scratch:
         config = load_config(
             config_path,
-            {**(overrides or {}), "loop.frames": frames, "loop.burn_in_frames": frames // 5},
+            {
+                **(overrides or {}),
+                "loop.frames": frames,
+                "loop.burn_in_frames": shortened_burn_in(frames),
+            },
         )
         t0 = time.perf_counter()
         sim = Simulation(config, cache_dir=Path(cache_dir or scratch))
@@ -203,7 +208,7 @@ def elt_case(frames: int = 40, cache_dir: str | None = None) -> dict:
     Calibration (2 x modes noiseless frames) is most of a first run; with ``cache_dir``
     a calibration made before is read back (``setup_s`` then shows it).
     """
-    from soapy_pwfs.cache import default_cache_dir
+    from soapy_pwfs.runtime.cache import default_cache_dir
 
     out = loop_case(
         shipped_path("elt_xao_mkid"),

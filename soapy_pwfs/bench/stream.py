@@ -12,8 +12,8 @@ from soapy_pwfs.assembly.build import build_atmosphere, build_detector, build_op
 from soapy_pwfs.bench.cases import shipped_path
 from soapy_pwfs.detectors.photon_stream import PhotonStream
 from soapy_pwfs.optics.submodulation import SubModulatedPyramid
+from soapy_pwfs.runtime.threads import single_threaded_blas
 from soapy_pwfs.stream.builders import FixedExposureBuilder
-from soapy_pwfs.threads import single_threaded_blas
 
 
 def stream_case(magnitude: float, n_substeps: int = 4, repeats: int = 5) -> dict:

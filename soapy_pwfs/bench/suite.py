@@ -13,7 +13,7 @@ from pathlib import Path
 from soapy_pwfs.bench.cases import GAIN_UPDATE_CASES, shipped_path
 from soapy_pwfs.bench.summary import machine_info, summarise
 from soapy_pwfs.bench.timing import Report
-from soapy_pwfs.cache import atomic_write_text
+from soapy_pwfs.runtime.cache import atomic_write_text
 
 #: (detector pupil px, oversampling) of the sampling sweep: 80, 200 and 500 phase px.
 SAMPLINGS = ((40, 2), (100, 2), (250, 2))

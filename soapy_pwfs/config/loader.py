@@ -192,7 +192,7 @@ def _coerce(
             raise ConfigError(key, f"must be a mapping of keys (got {_describe(value)})")
         if "family" in meta:
             hint = _family_config(key, value, meta, hint)
-        return _build(hint, value, key + ".")
+        return build_section(hint, value, key + ".")
     if origin is tuple:
         item = args[0]
         items = value if isinstance(value, (list, tuple)) else [value]
@@ -257,7 +257,7 @@ def coerce_integer(key: str, value: Any) -> int:
     return int(value)
 
 
-def _build(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
+def build_section(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
     hints = _type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     skipped = set()
@@ -300,7 +300,7 @@ def config_from_dict(data: Mapping[str, Any] | None) -> SimulationConfig:
     if not isinstance(data, Mapping):
         raise ConfigError("", "the configuration must be a mapping of sections")
     data = apply_detector_preset(apply_profile(data))
-    config = _build(SimulationConfig, _scheme_from_parts(data))
+    config = build_section(SimulationConfig, _scheme_from_parts(data))
     config = broadcast_per_band(config)
     check_values(config)
     return config

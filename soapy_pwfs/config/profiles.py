@@ -1,4 +1,6 @@
-"""Named numerical profiles: values a profile gives the keys a configuration leaves unset.
+"""Named numerical profiles, and the rule for a burn-in that a shorter run changes.
+
+Profiles are values a profile gives the keys a configuration leaves unset.
 
 ``numerics.profile: accuracy`` is the converged discretisation of the convergence
 study (docs/convergence.md, ``benchmarks/convergence.py``); ``default`` changes nothing
@@ -16,3 +18,9 @@ NUMERICS_PROFILES: dict[str, dict[str, object]] = {
         "wfs.modulation_spacing_lambda_over_d": 0.25,
     },
 }
+
+
+def shortened_burn_in(frames: int) -> int:
+    """Burn-in of a run cut to ``frames`` frames when the configuration's burn-in no
+    longer fits: a fifth of the frames (the ``--frames`` of ``run``, sweeps, benchmarks)."""
+    return int(frames) // 5

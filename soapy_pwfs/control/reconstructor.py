@@ -1,6 +1,6 @@
 """Control matrices: SVD pseudo-inverse with truncation, noise weighting, MMSE.
 
-Truncation pitfall (DESIGN section 4): with a modulated pyramid and a modal KL
+Truncation pitfall (docs/design.md, section 4): with a modulated pyramid and a modal KL
 interaction matrix, the *smallest* singular values belong to the *lowest* orders
 (tip, tilt, focus), which a modulated pyramid senses least. Zeroing a fixed count of
 the smallest singular values, as the paper did (42), can leave tip-tilt uncontrolled.

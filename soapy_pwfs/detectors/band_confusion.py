@@ -17,17 +17,17 @@ from collections.abc import Sequence
 import numpy as np
 
 from soapy_pwfs.detectors.energy import (
-    _FWHM_PER_SIGMA,
+    FWHM_PER_SIGMA,
     ResolutionScaling,
-    _bin_probabilities,
-    _check_resolving_power,
+    bin_probabilities,
+    check_resolving_power,
     resolving_power_at,
 )
 
 __all__ = ["band_confusion_matrix", "default_band_edges"]
 
 
-def _check_band_wavelengths(band_wavelengths_nm: Sequence[float]) -> np.ndarray:
+def check_band_wavelengths(band_wavelengths_nm: Sequence[float]) -> np.ndarray:
     wl = np.asarray(band_wavelengths_nm, dtype=np.float64)
     if wl.ndim != 1 or wl.size == 0:
         raise ValueError(
@@ -58,12 +58,12 @@ def default_band_edges(band_wavelengths_nm: Sequence[float]) -> np.ndarray:
         ``(n_bands + 1,)`` edges [nm]; the outer edges are 0 and +inf so that the
         bins cover every measured energy.
     """
-    wl = _check_band_wavelengths(band_wavelengths_nm)
+    wl = check_band_wavelengths(band_wavelengths_nm)
     mid = 0.5 * (wl[1:] + wl[:-1])
     return np.concatenate(([0.0], mid, [np.inf]))
 
 
-def _check_band_edges(band_edges_nm: Sequence[float] | None, wl: np.ndarray) -> np.ndarray:
+def check_band_edges(band_edges_nm: Sequence[float] | None, wl: np.ndarray) -> np.ndarray:
     if band_edges_nm is None:
         return default_band_edges(wl)
     edges = np.asarray(band_edges_nm, dtype=np.float64)
@@ -133,11 +133,11 @@ def band_confusion_matrix(
     numpy.ndarray
         ``(n_true_band, n_measured_band)`` matrix C, C[i, j] = P(measured in j | band i).
     """
-    wl = _check_band_wavelengths(band_wavelengths_nm)
-    edges = _check_band_edges(band_edges_nm, wl)
+    wl = check_band_wavelengths(band_wavelengths_nm)
+    edges = check_band_edges(band_edges_nm, wl)
     nb = wl.size
-    widths = _check_band_widths(band_widths_nm, wl)
-    if math.isinf(_check_resolving_power(resolving_power)):
+    widths = check_band_widths(band_widths_nm, wl)
+    if math.isinf(check_resolving_power(resolving_power)):
         if widths is None:
             # Edges strictly bracket the centres, so each band lands in its own bin.
             return np.eye(nb)
@@ -148,20 +148,20 @@ def band_confusion_matrix(
         fraction = np.clip(overlap, 0.0, None) / widths[:, None]
         # A band inside its own bin (contiguous bands ending on the bin edges included,
         # up to round-off) is exactly the identity row, as without widths.
-        fraction[fraction < _FRACTION_ROUND_OFF] = 0.0
-        own = np.diag(fraction) > 1.0 - _FRACTION_ROUND_OFF
+        fraction[fraction < FRACTION_ROUND_OFF] = 0.0
+        own = np.diag(fraction) > 1.0 - FRACTION_ROUND_OFF
         fraction[own] = np.eye(nb)[own]
         return fraction
     lam_true, weights = _band_wavelength_nodes(
         wl, widths, resolving_power, reference_wavelength_nm, resolution_scaling
     )
-    probabilities = _bin_probabilities(
+    probabilities = bin_probabilities(
         lam_true.ravel(), edges, resolving_power, reference_wavelength_nm, resolution_scaling
     ).reshape(*lam_true.shape, nb)
     return np.einsum("bk,bkj->bj", weights, probabilities)
 
 
-def _check_band_widths(band_widths_nm: Sequence[float] | None, wl: np.ndarray) -> np.ndarray | None:
+def check_band_widths(band_widths_nm: Sequence[float] | None, wl: np.ndarray) -> np.ndarray | None:
     if band_widths_nm is None:
         return None
     widths = np.asarray(band_widths_nm, dtype=np.float64)
@@ -179,7 +179,7 @@ def _check_band_widths(band_widths_nm: Sequence[float] | None, wl: np.ndarray) -
 
 
 #: Fractions of a band this small are round-off of band ends placed on bin edges.
-_FRACTION_ROUND_OFF = 1e-9
+FRACTION_ROUND_OFF = 1e-9
 #: Gauss-Legendre nodes per panel of the in-band wavelength integral.
 _NODES_PER_PANEL = 8
 #: Panels per energy-resolution sigma (in wavelength) across a band, and the cap.
@@ -207,7 +207,7 @@ def _band_wavelength_nodes(
     # sigma of a band is at one of its ends.
     ends = np.concatenate((lo, hi))
     r_ends = resolving_power_at(ends, resolving_power, reference_wavelength_nm, resolution_scaling)
-    sigma_min = np.min(ends / (r_ends * _FWHM_PER_SIGMA))
+    sigma_min = np.min(ends / (r_ends * FWHM_PER_SIGMA))
     n_panels = int(np.clip(np.ceil(_PANELS_PER_SIGMA * np.max(widths) / sigma_min), 4, _MAX_PANELS))
     x, w = np.polynomial.legendre.leggauss(_NODES_PER_PANEL)
     panel = (np.arange(n_panels)[:, None] + 0.5 * (x[None, :] + 1.0)).ravel() / n_panels

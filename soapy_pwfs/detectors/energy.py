@@ -40,7 +40,7 @@ __all__ = [
 HC_EV_NM = 1239.8419843320026
 
 #: FWHM / sigma for a Gaussian.
-_FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))
+FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))
 
 ResolutionScaling = Literal["constant_energy_width", "constant_R", "fano"]
 _SCALING_EXPONENT: dict[str, float] = {
@@ -50,7 +50,7 @@ _SCALING_EXPONENT: dict[str, float] = {
 }
 
 
-def _check_resolving_power(resolving_power: float) -> float:
+def check_resolving_power(resolving_power: float) -> float:
     r0 = float(resolving_power)
     if math.isnan(r0) or r0 <= 0.0:
         raise ValueError(
@@ -59,7 +59,7 @@ def _check_resolving_power(resolving_power: float) -> float:
     return r0
 
 
-def _check_scaling(resolution_scaling: str) -> float:
+def check_scaling(resolution_scaling: str) -> float:
     try:
         return _SCALING_EXPONENT[resolution_scaling]
     except KeyError:
@@ -97,16 +97,16 @@ def resolving_power_at(
     numpy.ndarray
         R at each wavelength [dimensionless], same shape as ``wavelength_nm``.
     """
-    r0 = _check_resolving_power(resolving_power)
+    r0 = check_resolving_power(resolving_power)
     lam_ref = check_positive_finite(reference_wavelength_nm, "reference_wavelength_nm")
-    exponent = _check_scaling(resolution_scaling)
+    exponent = check_scaling(resolution_scaling)
     lam = np.asarray(wavelength_nm, dtype=np.float64)
     if np.any(~(lam > 0.0)):
         raise ValueError(f"wavelength_nm must be > 0 nm (got {lam.tolist()})")
     return r0 * (lam_ref / lam) ** exponent
 
 
-def _bin_probabilities(
+def bin_probabilities(
     lam_true_nm: np.ndarray,
     edges: np.ndarray,
     resolving_power: float,
@@ -124,7 +124,7 @@ def _bin_probabilities(
         # including the unphysical E <= 0 tail of the Gaussian, so rows sum to 1.
         e_edges[-1] = -np.inf
     e_true = HC_EV_NM / lam_true_nm
-    sigma = e_true / (r * _FWHM_PER_SIGMA)
+    sigma = e_true / (r * FWHM_PER_SIGMA)
     cdf = ndtr((e_edges[None, :] - e_true[:, None]) / sigma[:, None])
     # Bin j spans energies (e_edges[j+1], e_edges[j]].
     return cdf[:, :-1] - cdf[:, 1:]
@@ -304,7 +304,7 @@ def _channel_nodes(
     that width).
     """
     r = resolving_power_at(edges, resolving_power, reference_wavelength_nm, resolution_scaling)
-    sigma = edges / (r * _FWHM_PER_SIGMA)
+    sigma = edges / (r * FWHM_PER_SIGMA)
     x, w = np.polynomial.legendre.leggauss(_NODES_PER_PANEL)
     nodes, weights = [], []
     for m in range(cells.size):
@@ -348,7 +348,7 @@ def channel_confusion_matrix(
         raise ValueError("band_edges_nm must be >= 0 nm and strictly ascending")
     n_bins = edges.size - 1
     out = np.zeros((channels.n_channels, n_bins))
-    if math.isinf(_check_resolving_power(resolving_power)):
+    if math.isinf(check_resolving_power(resolving_power)):
         for c, (e, w) in enumerate(zip(channels.cell_edges_nm, channels.cell_weights, strict=True)):
             overlap = np.minimum(e[1:, None], edges[None, 1:]) - np.maximum(
                 e[:-1, None], edges[None, :-1]
@@ -361,7 +361,7 @@ def channel_confusion_matrix(
         lam, weight = _channel_nodes(
             e, w, resolving_power, reference_wavelength_nm, resolution_scaling
         )
-        p = _bin_probabilities(
+        p = bin_probabilities(
             lam, edges, resolving_power, reference_wavelength_nm, resolution_scaling
         )
         out[c] = weight @ p
@@ -421,10 +421,10 @@ def measure_wavelengths(
     wavelengths and draws nothing.
     """
     true_nm = np.asarray(true_nm, dtype=np.float64)
-    if math.isinf(_check_resolving_power(resolving_power)):
+    if math.isinf(check_resolving_power(resolving_power)):
         return true_nm.copy()
     r = resolving_power_at(true_nm, resolving_power, reference_wavelength_nm, resolution_scaling)
     e_true = HC_EV_NM / true_nm
-    e_meas = e_true + e_true / (r * _FWHM_PER_SIGMA) * rng.standard_normal(true_nm.size)
+    e_meas = e_true + e_true / (r * FWHM_PER_SIGMA) * rng.standard_normal(true_nm.size)
     with np.errstate(divide="ignore"):
         return np.where(e_meas > 0.0, HC_EV_NM / np.maximum(e_meas, 0.0), np.inf)

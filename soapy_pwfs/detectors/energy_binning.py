@@ -17,23 +17,23 @@ from collections.abc import Sequence
 import numpy as np
 
 from soapy_pwfs.detectors.band_confusion import (
-    _FRACTION_ROUND_OFF,
-    _check_band_edges,
-    _check_band_wavelengths,
-    _check_band_widths,
+    FRACTION_ROUND_OFF,
     band_confusion_matrix,
+    check_band_edges,
+    check_band_wavelengths,
+    check_band_widths,
 )
 from soapy_pwfs.detectors.checks import check_positive_finite
 from soapy_pwfs.detectors.energy import (
-    _FWHM_PER_SIGMA,
+    FWHM_PER_SIGMA,
     HC_EV_NM,
     ResolutionScaling,
     SpectralChannels,
-    _check_resolving_power,
-    _check_scaling,
     band_rows,
     broadband_bin_edges,
     channel_confusion_matrix,
+    check_resolving_power,
+    check_scaling,
     measure_wavelengths,
     resolving_power_at,
 )
@@ -90,20 +90,20 @@ class EnergyBinning:
         band_widths_nm: Sequence[float] | None = None,
         channels: SpectralChannels | None = None,
     ) -> None:
-        self.band_wavelengths_nm = _check_band_wavelengths(band_wavelengths_nm)
+        self.band_wavelengths_nm = check_band_wavelengths(band_wavelengths_nm)
         nb = self.band_wavelengths_nm.size
         self.n_bins: int = nb
-        self.resolving_power = _check_resolving_power(resolving_power)
+        self.resolving_power = check_resolving_power(resolving_power)
         self.reference_wavelength_nm = check_positive_finite(
             reference_wavelength_nm, "reference_wavelength_nm"
         )
-        _check_scaling(resolution_scaling)
+        check_scaling(resolution_scaling)
         self.resolution_scaling = resolution_scaling
         self.channels = _check_channels(channels, nb, band_widths_nm)
         if self.channels is not None and band_edges_nm is None:
             band_edges_nm = broadband_bin_edges(*self.channels.band_ranges_nm())
-        self.band_edges_nm = _check_band_edges(band_edges_nm, self.band_wavelengths_nm)
-        self.band_widths_nm = _check_band_widths(band_widths_nm, self.band_wavelengths_nm)
+        self.band_edges_nm = check_band_edges(band_edges_nm, self.band_wavelengths_nm)
+        self.band_widths_nm = check_band_widths(band_widths_nm, self.band_wavelengths_nm)
         self.resolving_power_per_band = resolving_power_at(
             self.band_wavelengths_nm,
             self.resolving_power,
@@ -147,7 +147,7 @@ class EnergyBinning:
         )
         own = channel_confusion_matrix(ch, self.band_edges_nm)
         self.bands_in_own_bins = bool(
-            np.all(own[np.arange(ch.n_channels), ch.band] > 1.0 - _FRACTION_ROUND_OFF)
+            np.all(own[np.arange(ch.n_channels), ch.band] > 1.0 - FRACTION_ROUND_OFF)
         )
 
     def measure(
@@ -177,7 +177,7 @@ class EnergyBinning:
             if math.isinf(self.resolving_power):
                 return (wl_true, *self.bin_of(wl_true))
         e_true = HC_EV_NM / wl_true
-        sigma = e_true / (r_true * _FWHM_PER_SIGMA)
+        sigma = e_true / (r_true * FWHM_PER_SIGMA)
         e_meas = e_true + sigma * rng.standard_normal(true_band.size)
         with np.errstate(divide="ignore"):
             wl_meas = np.where(e_meas > 0.0, HC_EV_NM / np.maximum(e_meas, 0.0), np.inf)

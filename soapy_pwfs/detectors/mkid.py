@@ -35,15 +35,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
-from soapy_pwfs.detectors.band_confusion import _check_band_wavelengths
+from soapy_pwfs.detectors.band_confusion import check_band_wavelengths
 from soapy_pwfs.detectors.checks import (
     check_non_negative_finite,
     check_photons,
-    check_point_photons,
     check_positive_finite,
     check_rng,
     check_shape,
@@ -52,18 +50,18 @@ from soapy_pwfs.detectors.count_rate import CountRateLimit, CountRateModel
 from soapy_pwfs.detectors.dead_time import (
     bin_variance_factor,
     dead_time_fano,
-    modulated_detected_photons,
 )
 from soapy_pwfs.detectors.energy import ResolutionScaling, SpectralChannels
 from soapy_pwfs.detectors.energy_binning import EnergyBinning
-from soapy_pwfs.detectors.photon_list import draw_photon_list
-from soapy_pwfs.detectors.photon_stream import PhotonStream
+from soapy_pwfs.detectors.mkid_events import MeanEvents, bin_anticorrelation, round_stochastically
+from soapy_pwfs.detectors.mkid_modulated import ModulatedCounting
+from soapy_pwfs.detectors.mkid_photons import DatedPhotons
 from soapy_pwfs.detectors.pixel_defects import PixelDefects
 
 __all__ = ["MKIDDetector"]
 
 
-class MKIDDetector:
+class MKIDDetector(ModulatedCounting, DatedPhotons):
     """Photon-counting, energy-resolving MKID array.
 
     Parameters
@@ -182,7 +180,7 @@ class MKIDDetector:
         count_rate_model: CountRateModel = "cap",
     ) -> None:
         self.shape = check_shape(shape)
-        self.band_wavelengths_nm = _check_band_wavelengths(band_wavelengths_nm)
+        self.band_wavelengths_nm = check_band_wavelengths(band_wavelengths_nm)
         nb = self.band_wavelengths_nm.size
         self.n_output_bands: int = nb
         self.frame_time_s = check_positive_finite(frame_time_s, "frame_time_s")
@@ -245,7 +243,7 @@ class MKIDDetector:
         """Mean events per bin reaching the readout (before its count-rate limit)."""
         return self._event_parts(photons).mean
 
-    def _event_parts(self, photons: np.ndarray) -> _Events:
+    def _event_parts(self, photons: np.ndarray) -> MeanEvents:
         """The mean events of constant light, with their dead-time statistics."""
         p = check_photons(photons, (self.n_input_channels, *self.shape))
         registered = self.input_qe[:, None, None] * p
@@ -255,7 +253,7 @@ class MKIDDetector:
             rate = registered.sum(axis=0) / self.frame_time_s
             measured = measured / (1.0 + rate * self.dead_time_s)
             fano = dead_time_fano(rate, self.dead_time_s)
-        return _Events(measured, self._false_counts(), self.alive_mask, fano)
+        return MeanEvents(measured, self._false_counts(), self.alive_mask, fano)
 
     def _after_readout(self, events: np.ndarray) -> np.ndarray:
         """Mean counts the readout keeps of mean ``events`` (its count-rate limit)."""
@@ -263,7 +261,7 @@ class MKIDDetector:
             return events
         return events * self.count_rate_limit.kept_fraction(events.sum(axis=0))[None]
 
-    def _draw(self, events: _Events, rng: np.random.Generator) -> np.ndarray:
+    def _draw(self, events: MeanEvents, rng: np.random.Generator) -> np.ndarray:
         """Counts around mean ``events``, then the readout's limit.
 
         Without dead time, Poisson. With it, each pixel's photon total is drawn with
@@ -279,7 +277,7 @@ class MKIDDetector:
             photons = events.photons
             mean = photons.sum(axis=0)
             total = mean + (rng.poisson(mean) - mean) * np.sqrt(events.fano)
-            total = _round_stochastically(np.maximum(total, 0.0), rng)
+            total = round_stochastically(np.maximum(total, 0.0), rng)
             share = np.divide(
                 photons, mean, out=np.full_like(photons, 1.0 / photons.shape[0]), where=mean > 0
             )
@@ -326,115 +324,7 @@ class MKIDDetector:
         """
         if self.dead_time_s <= 0.0:
             return None
-        return _anticorrelation(*self._constant_light_fano(np.asarray(counts, dtype=float)))
-
-    def count_anticorrelation_modulated(
-        self,
-        point_photons: np.ndarray,
-        point_channel: np.ndarray,
-        slice_points: np.ndarray,
-        slice_fraction: np.ndarray,
-    ) -> np.ndarray | None:
-        """:meth:`count_anticorrelation` for modulated light (each slice's Fano factor,
-        as :meth:`count_variance_modulated`); None without dead time."""
-        events = self._modulated_parts(point_photons, point_channel, slice_points, slice_fraction)
-        return None if events.fano is None else _anticorrelation(events.photons, events.fano)
-
-    def count_variance_modulated(
-        self,
-        point_photons: np.ndarray,
-        point_channel: np.ndarray,
-        slice_points: np.ndarray,
-        slice_fraction: np.ndarray,
-    ) -> np.ndarray:
-        """Variance of each pixel's count per frame of modulated light, as
-        :meth:`expected_counts_modulated` takes it: each slice's dead-time Fano factor
-        (:func:`~soapy_pwfs.detectors.dead_time.modulated_dead_time_counts`), then the
-        energy bins' share (:func:`~soapy_pwfs.detectors.dead_time.
-        bin_variance_factor`); dark and hot-pixel counts Poisson. Without dead time,
-        the expected counts (Poisson). The readout's count-rate limit is not in it."""
-        events = self._modulated_parts(point_photons, point_channel, slice_points, slice_fraction)
-        return events.variance()
-
-    def expected_counts_modulated(
-        self,
-        point_photons: np.ndarray,
-        point_channel: np.ndarray,
-        slice_points: np.ndarray,
-        slice_fraction: np.ndarray,
-    ) -> np.ndarray:
-        """Mean detected counts per frame with the dead time applied point by point.
-
-        The frame model of a modulated sensor: the dead-time loss follows the
-        instantaneous rate of each pixel through the modulation cycle
-        (:func:`~soapy_pwfs.detectors.dead_time.modulated_dead_time_counts`); without
-        dead time it equals :meth:`expected_counts` of the cycle-mean photons.
-
-        Parameters
-        ----------
-        point_photons : numpy.ndarray
-            ``(n_points, y, x)`` mean photons per frame arriving from each modulation
-            point of each channel *if it lasted the whole frame* (its image times the
-            channel's photons; the mean over a channel's points is the channel's
-            cycle image).
-        point_channel : numpy.ndarray
-            ``(n_points,)`` channel of each point.
-        slice_points, slice_fraction : numpy.ndarray
-            The modulation's time slices: the point each channel shows in each slice
-            and the slice durations / frame time
-            (:func:`~soapy_pwfs.optics.submodulation.modulation_slices`).
-
-        Returns
-        -------
-        numpy.ndarray
-            ``(band, y, x)`` mean detected counts per pixel per frame (measured band).
-        """
-        return self._after_readout(
-            self._modulated_events(point_photons, point_channel, slice_points, slice_fraction)
-        )
-
-    def _modulated_events(self, point_photons, point_channel, slice_points, slice_fraction):
-        """Mean events per bin through the modulation cycle (before the readout)."""
-        return self._modulated_parts(
-            point_photons, point_channel, slice_points, slice_fraction
-        ).mean
-
-    def _modulated_parts(
-        self, point_photons, point_channel, slice_points, slice_fraction
-    ) -> _Events:
-        """The mean events of modulated light, with their dead-time statistics."""
-        points, channel = check_point_photons(
-            point_photons, point_channel, self.shape, self.n_input_channels
-        )
-        registered = self.input_qe[channel][:, None, None] * points
-        detected, fano = modulated_detected_photons(
-            registered,
-            channel,
-            self.n_input_channels,
-            slice_points,
-            slice_fraction,
-            self.frame_time_s,
-            self.dead_time_s,
-            with_fano=True,
-        )
-        measured = np.tensordot(self.confusion_matrix, detected, axes=([0], [0]))
-        return _Events(
-            measured, self._false_counts(), self.alive_mask, fano if self.dead_time_s > 0 else None
-        )
-
-    def detect_modulated(
-        self,
-        point_photons: np.ndarray,
-        point_channel: np.ndarray,
-        slice_points: np.ndarray,
-        slice_fraction: np.ndarray,
-        rng: np.random.Generator,
-    ) -> np.ndarray:
-        """One Poisson frame around :meth:`expected_counts_modulated` (the readout's
-        count-rate limit drawn on the counts)."""
-        rng = check_rng(rng)
-        events = self._modulated_parts(point_photons, point_channel, slice_points, slice_fraction)
-        return self._draw(events, rng)
+        return bin_anticorrelation(*self._constant_light_fano(np.asarray(counts, dtype=float)))
 
     def detect(self, photons: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One Poisson frame of detected counts.
@@ -453,56 +343,6 @@ class MKIDDetector:
         """
         rng = check_rng(rng)
         return self._draw(self._event_parts(photons), rng)
-
-    def photon_stream(
-        self, sample_period_s: float = 1e-6, chunk_photons: int = 2**18
-    ) -> PhotonStream:
-        """The time-resolved read-out of this array
-        (:class:`~soapy_pwfs.detectors.photon_stream.PhotonStream`): the MKID is a
-        ``PhotonCounter`` (:mod:`soapy_pwfs.families.protocols`)."""
-        return PhotonStream(self, sample_period_s, chunk_photons)
-
-    def photon_list(
-        self, photons: np.ndarray, rng: np.random.Generator, t0_s: float = 0.0
-    ) -> np.ndarray:
-        """Draw the detected photon events of one frame.
-
-        Parameters
-        ----------
-        photons : numpy.ndarray
-            ``(band, y, x)`` mean photons arriving per pixel per frame.
-        rng : numpy.random.Generator
-            Source of all randomness (counts, times, energy errors).
-        t0_s : float
-            Start time of the frame [s]; arrival times are uniform in
-            ``[t0_s, t0_s + frame_time_s)``.
-
-        Returns
-        -------
-        numpy.ndarray
-            Time-sorted events of :data:`~soapy_pwfs.detectors.photon_list.PHOTON_DTYPE`,
-            dead time applied exactly, dark and hot-pixel events included (see
-            :func:`~soapy_pwfs.detectors.photon_list.draw_photon_list`).
-        """
-        rng = check_rng(rng)
-        if self.count_rate_limit.active:
-            raise ValueError(
-                "max_count_rate_hz: the photon list has no model of the readout's count-rate "
-                "limit yet; use .inf for photon lists (the frame model applies it)"
-            )
-        p = check_photons(photons, (self.n_input_channels, *self.shape))
-        t0 = float(t0_s)
-        if not math.isfinite(t0):
-            raise ValueError(f"t0_s must be finite (got {t0_s!r})")
-        return draw_photon_list(
-            self.input_qe[:, None, None] * p * self.alive_mask,
-            (self._false_counts() * self.n_output_bands).ravel(),
-            self.frame_time_s,
-            self.dead_time_s,
-            self.energy_binning,
-            rng,
-            t0,
-        )
 
 
 def _check_quantum_efficiency(
@@ -523,48 +363,3 @@ def _check_quantum_efficiency(
             "detection probability, not a percentage"
         )
     return qe
-
-
-@dataclass(frozen=True)
-class _Events:
-    """Mean events per bin of one frame, split as their statistics differ.
-
-    ``photons``: detected photons per bin (dead time applied, dead pixels removed);
-    ``false``: dark and hot-pixel counts per bin (Poisson, no dead time); ``fano``:
-    each pixel's dead-time Fano factor, None without dead time.
-    """
-
-    registered: np.ndarray
-    false: np.ndarray
-    alive: np.ndarray
-    fano: np.ndarray | None
-
-    @property
-    def photons(self) -> np.ndarray:
-        return self.registered * self.alive
-
-    @property
-    def mean(self) -> np.ndarray:
-        return (self.registered + self.false) * self.alive
-
-    def variance(self) -> np.ndarray:
-        """Each bin's count variance (Poisson without dead time)."""
-        if self.fano is None:
-            return self.mean
-        return self.photons * bin_variance_factor(self.registered, self.fano) + (
-            self.false * self.alive
-        )
-
-
-def _anticorrelation(photons: np.ndarray, fano: np.ndarray) -> np.ndarray:
-    """``r sqrt((1 - F) / M)`` per bin (see :meth:`MKIDDetector.count_anticorrelation`)."""
-    total = photons.sum(axis=0)
-    scale = np.sqrt(np.divide(1.0 - fano, total, out=np.zeros_like(total), where=total > 0))
-    return photons * scale[None]
-
-
-def _round_stochastically(values: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Whole numbers with the mean of ``values`` (floor, plus one with the remainder's
-    probability)."""
-    floor = np.floor(values)
-    return (floor + (rng.random(values.shape) < values - floor)).astype(np.int64)

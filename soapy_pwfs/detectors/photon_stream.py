@@ -12,18 +12,34 @@ Times in s, wavelengths in nm, means in photons per pixel per slice.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-from soapy_pwfs.compiled import compiled
 from soapy_pwfs.detectors.checks import check_photons, check_positive_finite, check_rng
+from soapy_pwfs.detectors.energy_binning import EnergyBinning
 from soapy_pwfs.detectors.photon_list import PHOTON_DTYPE
+from soapy_pwfs.detectors.pixel_defects import PixelDefects
+from soapy_pwfs.runtime.compiled import compiled
 
-if TYPE_CHECKING:  # the MKID builds its stream: a run-time import would be a circle
-    from soapy_pwfs.detectors.mkid import MKIDDetector
+__all__ = ["PhotonStream", "StreamedArray"]
 
-__all__ = ["PhotonStream"]
+
+class StreamedArray(Protocol):
+    """What the stream reads of the array it draws for (an
+    :class:`~soapy_pwfs.detectors.mkid.MKIDDetector`, which builds its stream: the
+    stream does not import it)."""
+
+    shape: tuple[int, int]
+    n_input_channels: int
+    n_output_bands: int
+    #: QE of each input channel.
+    input_qe: np.ndarray
+    alive_mask: np.ndarray
+    dead_time_s: float
+    pixel_defects: PixelDefects
+    energy_binning: EnergyBinning
+    band_wavelengths_nm: np.ndarray
 
 
 class PhotonStream:
@@ -39,7 +55,7 @@ class PhotonStream:
 
     Parameters
     ----------
-    detector : MKIDDetector
+    detector : StreamedArray
         Pixels, bands, QE, energy resolution, dead time, dark and hot pixels.
     sample_period_s : float
         Read-out sample period [s] (1e-6: the 1 MHz MKID read-out).
@@ -56,7 +72,7 @@ class PhotonStream:
     """
 
     def __init__(
-        self, detector: MKIDDetector, sample_period_s: float = 1e-6, chunk_photons: int = 2**18
+        self, detector: StreamedArray, sample_period_s: float = 1e-6, chunk_photons: int = 2**18
     ) -> None:
         self.detector = detector
         self.sample_period_s = check_positive_finite(sample_period_s, "sample_period_s")

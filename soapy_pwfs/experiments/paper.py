@@ -37,15 +37,15 @@ import numpy as np
 
 from soapy_pwfs.analysis.figures import magnitude_flux_figure
 from soapy_pwfs.analysis.optical_gains import optical_gains, sensitivity_gains
-from soapy_pwfs.cache import atomic_write_text
 from soapy_pwfs.control.integrator import Integrator
 from soapy_pwfs.control.reconstructor import svd_control_matrix
 from soapy_pwfs.errors import ConfigError
-from soapy_pwfs.experiments.paper_definition import PaperFigure, _config_for, load_paper_figure
-from soapy_pwfs.experiments.paper_sweep import _run_sweep, _write_csv
+from soapy_pwfs.experiments.paper_definition import PaperFigure, config_for, load_paper_figure
+from soapy_pwfs.experiments.paper_sweep import run_paper_sweep, write_rows_csv
+from soapy_pwfs.interfaces.preflight import check_output_dir
 from soapy_pwfs.loop import Simulation
-from soapy_pwfs.preflight import check_output_dir
-from soapy_pwfs.threads import single_threaded_blas
+from soapy_pwfs.runtime.cache import atomic_write_text
+from soapy_pwfs.runtime.threads import single_threaded_blas
 
 Report = Callable[[str], None]
 
@@ -84,7 +84,7 @@ def _run_module(fig: PaperFigure, out: Path, profile: str, report: Report):
     import matplotlib.pyplot as plt
 
     after = int(fig.extra.get("frames_closed", 10))
-    config = _config_for(fig)
+    config = config_for(fig)
     report(f"module: building {config.name} ({config.wfs.oversampling} phase px per detector px)")
     sim = Simulation(config)
     states = list(closed_loop_states(sim, after, lambda k: k == after - 1))
@@ -141,13 +141,13 @@ def _run_module(fig: PaperFigure, out: Path, profile: str, report: Report):
     f.tight_layout()
     f.savefig(out / "figure.png", dpi=80)
     plt.close(f)
-    _write_csv(out / "table.csv", rows)
+    write_rows_csv(out / "table.csv", rows)
     return [out / "table.csv", out / "figure.png"]
 
 
 def _run_flux(fig: PaperFigure, out: Path, profile: str, report: Report):
 
-    config = _config_for(fig)
+    config = config_for(fig)
     mags = fig.x_values or None
     csv_path, png = magnitude_flux_figure(config, out, magnitudes=mags)
     csv_path.replace(out / "table.csv")
@@ -164,7 +164,7 @@ def _run_gains(fig: PaperFigure, out: Path, profile: str, report: Report):
 
     modes = [int(m) for m in fig.extra.get("modes", [16, 305])]
     snapshots = int(fig.extra.get("snapshots", 5))
-    config = _config_for(fig)
+    config = config_for(fig)
     frames = config.loop.frames
     burn = config.loop.burn_in_frames
     report(f"gains: {frames} frames of {config.name}, modes {modes}")
@@ -212,7 +212,7 @@ def _run_gains(fig: PaperFigure, out: Path, profile: str, report: Report):
                     "snapshots": len(residuals),
                 }
             )
-    _write_csv(out / "table.csv", rows)
+    write_rows_csv(out / "table.csv", rows)
     np.savez_compressed(out / "telemetry.npz", true_nm=true, measured_nm=measured, modes=modes)
     f, axes = plt.subplots(1, len(modes), figsize=(5 * len(modes), 4.2), squeeze=False)
     for i, m in enumerate(modes):
@@ -276,7 +276,7 @@ def run_paper_figure(
     folder.mkdir(parents=True, exist_ok=True)
     # Validate now: a sweep validates its points, the others their one configuration.
     if fig.kind != "sweep":
-        _config_for(fig)
+        config_for(fig)
     atomic_write_text(
         folder / "definition.json",
         json.dumps(
@@ -295,7 +295,7 @@ def run_paper_figure(
     )
     if fig.kind == "sweep":
         shared = Path(store) if store is not None else root.parent / "store"
-        return _run_sweep(fig, folder, profile, scheduler, report, tables_only, shared)
+        return run_paper_sweep(fig, folder, profile, scheduler, report, tables_only, shared)
     if fig.kind == "module":
         return _run_module(fig, folder, profile, report)
     if fig.kind == "flux":

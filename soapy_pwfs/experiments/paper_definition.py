@@ -155,15 +155,15 @@ def load_paper_figure(
     )
 
 
-def _base_dict(fig: PaperFigure) -> dict:
+def base_dict(fig: PaperFigure) -> dict:
     data = read_config_mapping(fig.config_path)
     for key, value in fig.overrides.items():
         apply_override(data, key, value)
     return data
 
 
-def _config_for(fig: PaperFigure, extra: Mapping[str, Any] | None = None):
-    data = _base_dict(fig)
+def config_for(fig: PaperFigure, extra: Mapping[str, Any] | None = None):
+    data = base_dict(fig)
     for key, value in (extra or {}).items():
         apply_override(data, key, value)
     if fig.frames is not None:

@@ -19,27 +19,27 @@ from typing import Any
 import numpy as np
 import yaml
 
-from soapy_pwfs.cache import atomic_write_text, atomic_writer
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.experiments.paper_definition import (
     PLOT_AXES,
     PaperFigure,
-    _base_dict,
+    base_dict,
     sweep_variants,
 )
-from soapy_pwfs.experiments.sweep import _seed_list, run_sweep
+from soapy_pwfs.experiments.sweep import run_sweep, seeds_of
 from soapy_pwfs.experiments.sweep_grid import expand_grid
-from soapy_pwfs.experiments.sweep_point import _point_config, fingerprint
-from soapy_pwfs.experiments.sweep_resume import _finished
-from soapy_pwfs.experiments.sweep_store import _store_rows
-from soapy_pwfs.experiments.sweep_tables import _relabel
+from soapy_pwfs.experiments.sweep_point import fingerprint, point_config
+from soapy_pwfs.experiments.sweep_resume import finished_points
+from soapy_pwfs.experiments.sweep_store import store_rows
+from soapy_pwfs.experiments.sweep_tables import relabel
+from soapy_pwfs.runtime.cache import atomic_write_text, atomic_writer
 
 __all__ = ["finished_rows", "paper_sweep_points", "sweep_table"]
 
 Report = Callable[[str], None]
 
 
-def _write_csv(path: Path, rows: list[dict]) -> None:
+def write_rows_csv(path: Path, rows: list[dict]) -> None:
     keys = list(dict.fromkeys(k for r in rows for k in r))
     with atomic_writer(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=keys)
@@ -134,11 +134,11 @@ def paper_sweep_points(fig: PaperFigure) -> dict[str, tuple[str, Any]]:
     Two definitions whose runs have the same fingerprint share them through the store
     (:func:`run_paper_figure`); this is how the cost of a campaign is counted.
     """
-    base = _base_dict(fig)
-    points = expand_grid({}, sweep_variants(fig), _seed_list(base, fig.seeds))
+    base = base_dict(fig)
+    points = expand_grid({}, sweep_variants(fig), seeds_of(base, fig.seeds))
     out = {}
     for point in points:
-        config = _point_config(base, point, fig.frames)
+        config = point_config(base, point, fig.frames)
         curve = str(dict(point.labels)["variant"]).rpartition("@")[0]
         out[fingerprint(config)] = (curve, config)
     return out
@@ -153,23 +153,23 @@ def finished_rows(
     and left out of the table, never tabulated silently.
     """
     report = report or (lambda line: None)
-    base = _base_dict(fig)
-    points = expand_grid({}, sweep_variants(fig), _seed_list(base, fig.seeds))
+    base = base_dict(fig)
+    points = expand_grid({}, sweep_variants(fig), seeds_of(base, fig.seeds))
     fate = "not tabulated: run the figure without --tables-only to recompute it"
-    here = _finished(sweep_dir, report, fate)
-    shared = _store_rows(store, report, fate) if store is not None else {}
+    here = finished_points(sweep_dir, report, fate)
+    shared = store_rows(store, report, fate) if store is not None else {}
     rows = []
     for point in points:
-        fp = fingerprint(_point_config(base, point, fig.frames))
+        fp = fingerprint(point_config(base, point, fig.frames))
         row = here.get(point.point_id)
         if row is not None and row.get("fingerprint") == fp:
             rows.append(row)
         elif fp in shared:
-            rows.append(_relabel(shared[fp], point))
+            rows.append(relabel(shared[fp], point))
     return rows
 
 
-def _run_sweep(
+def run_paper_sweep(
     fig: PaperFigure,
     out: Path,
     profile: str,
@@ -186,11 +186,11 @@ def _run_sweep(
             raise ConfigError(str(out), "no finished point yet: run the figure first")
         report(f"{len(rows)} finished runs of {len(sweep_variants(fig)) * fig.seeds}")
         table = sweep_table(rows)
-        _write_csv(out / "table.csv", table)
+        write_rows_csv(out / "table.csv", table)
         _plot_sweep(fig, table, out / "figure.png", profile)
         return [out / "table.csv", out / "figure.png"]
     base = out / "base.yaml"
-    atomic_write_text(base, yaml.safe_dump(_base_dict(fig), sort_keys=False))
+    atomic_write_text(base, yaml.safe_dump(base_dict(fig), sort_keys=False))
     rows = run_sweep(
         base,
         {},
@@ -203,6 +203,6 @@ def _run_sweep(
         store=store,
     )
     table = sweep_table(rows)
-    _write_csv(out / "table.csv", table)
+    write_rows_csv(out / "table.csv", table)
     _plot_sweep(fig, table, out / "figure.png", profile)
     return [out / "table.csv", out / "figure.png"]

@@ -23,7 +23,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from soapy_pwfs.cache import atomic_write_text
+from soapy_pwfs.runtime.cache import atomic_write_text
 
 #: Key of the integrity record in a row.
 RECORD_KEY = "integrity"

@@ -32,12 +32,6 @@ import yaml
 
 from soapy_pwfs._version import __version__
 from soapy_pwfs.assembly.shared_calibration import calibrate_together
-from soapy_pwfs.cache import (
-    LockHeldError,
-    atomic_write_text,
-    exclusive_lock,
-    remove_stale_temporaries,
-)
 from soapy_pwfs.config.loader import (
     apply_override,
     coerce_integer,
@@ -57,17 +51,23 @@ from soapy_pwfs.experiments.sweep_grid import (
     expand_grid,
     override_mismatch,
 )
-from soapy_pwfs.experiments.sweep_point import _point_config, _write_point, fingerprint
-from soapy_pwfs.experiments.sweep_resume import _finished, _reusable_points
+from soapy_pwfs.experiments.sweep_point import fingerprint, point_config, write_point
+from soapy_pwfs.experiments.sweep_resume import finished_points, reusable_points
 from soapy_pwfs.experiments.sweep_schedulers import (
-    _check_scheduler,
-    _run_dask,
-    _run_processes,
-    _run_serial,
+    check_sweep_scheduler,
+    run_dask,
+    run_processes,
+    run_serial,
 )
-from soapy_pwfs.experiments.sweep_store import _reuse_from_store, _store_point, _stored_run
-from soapy_pwfs.experiments.sweep_tables import _point_labels, _relabel, _write_tables
-from soapy_pwfs.preflight import check_config_outputs, check_output_dir, check_resources
+from soapy_pwfs.experiments.sweep_store import reuse_from_store, store_point, stored_run
+from soapy_pwfs.experiments.sweep_tables import point_labels, relabel, write_tables
+from soapy_pwfs.interfaces.preflight import check_config_outputs, check_output_dir, check_resources
+from soapy_pwfs.runtime.cache import (
+    LockHeldError,
+    atomic_write_text,
+    exclusive_lock,
+    remove_stale_temporaries,
+)
 
 Report = Callable[[str], None]
 
@@ -132,7 +132,7 @@ def run_sweep(
     base = read_config_mapping(config_path)
     for key, value in (overrides or {}).items():
         apply_override(base, key, value)
-    seed_list = _seed_list(base, seeds)
+    seed_list = seeds_of(base, seeds)
     _check_sweep_inputs(grid, frames, scheduler)
     cap = MAX_POINTS if max_points is None else max_points
     n_points = check_grid(grid, variants, frames, len(seed_list), cap)
@@ -162,7 +162,7 @@ def _validated_configs(base, points, frames, report: Report | None) -> dict[str,
     configs = {}
     step = max(1, len(points) // 10)
     for i, point in enumerate(points, 1):
-        configs[point.point_id] = config = _point_config(base, point, frames)
+        configs[point.point_id] = config = point_config(base, point, frames)
         check_resources(config)
         check_config_outputs(config)
         lost = override_mismatch(config_to_dict(config), point.overrides)
@@ -239,8 +239,8 @@ def _run_checked_sweep(
     (out_dir / "points").mkdir(exist_ok=True)
     remove_stale_temporaries(out_dir / "points")
     _write_definition(out_dir, config_path, overrides, grid, variants, seed_list, frames)
-    done, stale = _reusable_points(points, configs, _finished(out_dir, report))
-    from_store = _reuse_from_store(store, points, configs, done, stale, out_dir, report)
+    done, stale = reusable_points(points, configs, finished_points(out_dir, report))
+    from_store = reuse_from_store(store, points, configs, done, stale, out_dir, report)
     todo = [p for p in points if p.point_id not in done]
     n_stale = sum(len(v) for v in stale.values())
     shared = f", {from_store} of them from the store {store}" if from_store else ""
@@ -261,30 +261,30 @@ def _run_checked_sweep(
     clock = _Eta(len(todo))
 
     def finished(row: dict, stored: bool = False) -> None:
-        _write_point(out_dir, row)  # again: a remote Dask worker may not share this disk
+        write_point(out_dir, row)  # again: a remote Dask worker may not share this disk
         if store is not None and not stored:
-            _store_point(store, row)
+            store_point(store, row)
         rows.append(row)
-        _write_tables(out_dir, rows)
-        report(f"[{len(rows)}/{len(points)}] {_point_labels(row)}{clock.tick()}")
+        write_tables(out_dir, rows)
+        report(f"[{len(rows)}/{len(points)}] {point_labels(row)}{clock.tick()}")
 
     if scheduler == "serial":
         # Another sweep sharing the store may have made a point since this one started,
         # or be making it now (its claim): the point is then deferred, not run twice.
         def made_meanwhile(point: SweepPoint) -> dict | None:
-            row = _stored_run(store, fingerprint(configs[point.point_id]))
-            return None if row is None else _relabel(row, point)
+            row = stored_run(store, fingerprint(configs[point.point_id]))
+            return None if row is None else relabel(row, point)
 
         def claim(point: SweepPoint) -> Path | bool:
             if store is None:
                 return True
             return try_claim(store, fingerprint(configs[point.point_id])) or False
 
-        _run_serial(base, todo, frames, str(out_dir), finished, made_meanwhile, claim, report)
+        run_serial(base, todo, frames, str(out_dir), finished, made_meanwhile, claim, report)
     else:
-        runner = _run_processes if scheduler == "processes" else _run_dask
+        runner = run_processes if scheduler == "processes" else run_dask
         runner(scheduler, base, todo, frames, str(out_dir), finished)
-    _write_tables(out_dir, rows)
+    write_tables(out_dir, rows)
     return rows
 
 
@@ -306,7 +306,7 @@ class _Eta:
         return f" (about {hours}h{minutes:02d} left)" if hours else f" (about {minutes} min left)"
 
 
-def _seed_list(base: Mapping[str, Any], seeds: int | Sequence[int]) -> list[int]:
+def seeds_of(base: Mapping[str, Any], seeds: int | Sequence[int]) -> list[int]:
     """Seeds ``base, base+1, ...`` for a count, or the explicit list."""
     if isinstance(seeds, int):
         if isinstance(seeds, bool) or seeds < 1:
@@ -326,7 +326,7 @@ def _check_sweep_inputs(
     for key, values in grid.items():
         if not key or not list(values):
             raise ConfigError("--param", f"'{key}' needs KEY=V1,V2,... with at least one value")
-    _check_scheduler(scheduler)
+    check_sweep_scheduler(scheduler)
 
 
 def _write_definition(out_dir, config_path, overrides, grid, variants, seed_list, frames) -> None:

@@ -19,12 +19,13 @@ from typing import Any
 import numpy as np
 
 from soapy_pwfs._version import __version__
-from soapy_pwfs.assembly import plan_from_dict
-from soapy_pwfs.cache import hash_inputs
+from soapy_pwfs.assembly import Plan, plan_from_dict
 from soapy_pwfs.config.loader import apply_override, config_to_dict, fingerprint_dict
+from soapy_pwfs.config.profiles import shortened_burn_in
 from soapy_pwfs.experiments.records import write_row
 from soapy_pwfs.experiments.sweep_grid import SweepPoint
 from soapy_pwfs.loop import Simulation
+from soapy_pwfs.runtime.cache import hash_inputs
 
 __all__ = ["MODEL_REVISION", "HalfExposures", "fingerprint", "run_point"]
 
@@ -76,7 +77,9 @@ def fingerprint(config) -> str:
     return hash_inputs(payload)
 
 
-def _point_config(base: Mapping[str, Any], point: SweepPoint, frames: int | None):
+def point_plan(base: Mapping[str, Any], point: SweepPoint, frames: int | None) -> Plan:
+    """The resolved plan of one point: ``base`` with the point's overrides, seed and
+    frames (the burn-in shortened when it no longer fits)."""
     data = json.loads(json.dumps(base))
     for key, value in point.overrides:
         apply_override(data, key, value)
@@ -85,8 +88,13 @@ def _point_config(base: Mapping[str, Any], point: SweepPoint, frames: int | None
         apply_override(data, "loop.frames", frames)
         burn = data.get("loop", {}).get("burn_in_frames", 100)
         if burn >= frames:
-            apply_override(data, "loop.burn_in_frames", frames // 5)
-    return plan_from_dict(data).config
+            apply_override(data, "loop.burn_in_frames", shortened_burn_in(frames))
+    return plan_from_dict(data)
+
+
+def point_config(base: Mapping[str, Any], point: SweepPoint, frames: int | None):
+    """The resolved configuration of one point (:func:`point_plan`'s)."""
+    return point_plan(base, point, frames).config
 
 
 def run_point(base: Mapping[str, Any], point: SweepPoint, frames: int | None, out_dir: str) -> dict:
@@ -97,9 +105,10 @@ def run_point(base: Mapping[str, Any], point: SweepPoint, frames: int | None, ou
     KeyboardInterrupt
         When the run was stopped (Ctrl-C, SIGTERM): the cut-short point is not written.
     """
-    config = _point_config(base, point, frames)
+    plan = point_plan(base, point, frames)  # resolved once: the simulation takes it
+    config = plan.config
     t0 = time.perf_counter()
-    sim = Simulation(config)
+    sim = Simulation(plan)
     burn = config.loop.burn_in_frames
     halves = HalfExposures(sim.components.science, burn, config.loop.frames)
     result = sim.run(on_frame=halves, modal_telemetry=False)  # a point never keeps it
@@ -127,7 +136,7 @@ def run_point(base: Mapping[str, Any], point: SweepPoint, frames: int | None, ou
         "version": __version__,
         "config": config_to_dict(config),
     }
-    _write_point(Path(out_dir), row)
+    write_point(Path(out_dir), row)
     return row
 
 
@@ -164,7 +173,7 @@ class HalfExposures:
         ]
 
 
-def _write_point(out_dir: Path, row: dict) -> None:
+def write_point(out_dir: Path, row: dict) -> None:
     path = out_dir / "points" / f"{row['point_id']}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     write_row(path, row)  # with its integrity record

@@ -1,10 +1,10 @@
 """Resuming a sweep: the points its folder holds and which of them still hold.
 
 Every finished point is ``points/<id>.json`` with its integrity record. A resumed
-sweep reads them (:func:`_finished`: a stray, unreadable or damaged file is reported
+sweep reads them (:func:`finished_points`: a stray, unreadable or damaged file is reported
 by name and recomputed; one written before records existed is used and flagged) and
 reuses a point only when its fingerprint matches the point's configuration today
-(:func:`_reusable_points`), saying why each other one is recomputed.
+(:func:`reusable_points`), saying why each other one is recomputed.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from soapy_pwfs.config.strict_yaml import short_repr
 from soapy_pwfs.experiments.records import UNSEALED, UNSEALED_SOURCE_KEY, row_problem, unsealed_note
 from soapy_pwfs.experiments.sweep_grid import SweepPoint
 from soapy_pwfs.experiments.sweep_point import fingerprint
-from soapy_pwfs.experiments.sweep_tables import _relabel
+from soapy_pwfs.experiments.sweep_tables import relabel
 
 Report = Callable[[str], None]
 
@@ -29,7 +29,7 @@ Report = Callable[[str], None]
 _POINT_FILE = re.compile(r"[0-9a-f]{12}\.json")
 
 
-def _finished(
+def finished_points(
     out_dir: Path, report: Report | None = None, fate: str = "recomputing it"
 ) -> dict[str, dict]:
     """Stored points by id; stray or damaged files are reported and ignored.
@@ -71,7 +71,7 @@ def _finished(
     return done
 
 
-def _reusable_points(
+def reusable_points(
     points: Sequence[SweepPoint], configs: Mapping[str, Any], stored: Mapping[str, dict]
 ) -> tuple[dict[str, dict], dict[str, list[str]]]:
     """Stored rows whose fingerprint matches, and why each other stored point is stale."""
@@ -83,7 +83,7 @@ def _reusable_points(
             continue
         config = configs[point.point_id]
         if row.get("fingerprint") == fingerprint(config):
-            done[point.point_id] = _relabel(row, point)  # a renamed curve: its new name
+            done[point.point_id] = relabel(row, point)  # a renamed curve: its new name
             continue
         if "fingerprint" not in row:
             why = "no fingerprint (written by an older version)"

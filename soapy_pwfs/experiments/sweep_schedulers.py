@@ -4,7 +4,7 @@ The serial scheduler claims each point in a shared store before running it and
 defers the points another process is computing (:mod:`.store_claims`); the
 ``processes`` pool's workers end when the sweep that started them dies, even by
 SIGKILL; Dask runs on a local cluster or at a scheduler address, checked before any
-point runs (:func:`_check_scheduler`). Each hands every finished row to the sweep's
+point runs (:func:`check_sweep_scheduler`). Each hands every finished row to the sweep's
 ``finished`` callback, in the order the points finish.
 """
 
@@ -21,12 +21,12 @@ from pathlib import Path
 
 from soapy_pwfs.experiments.store_claims import CLAIMS_FOLDER, process_alive, release
 from soapy_pwfs.experiments.sweep_point import run_point
-from soapy_pwfs.scheduler_check import DASK_CONNECT_TIMEOUT_S, check_scheduler
+from soapy_pwfs.runtime.scheduler_check import DASK_CONNECT_TIMEOUT_S, check_scheduler
 
 __all__ = ["CLAIM_POLL_S", "DASK_CONNECT_TIMEOUT_S", "check_scheduler"]
 
-#: The name this module had for :func:`soapy_pwfs.scheduler_check.check_scheduler`.
-_check_scheduler = check_scheduler
+#: The name this module had for :func:`soapy_pwfs.runtime.scheduler_check.check_scheduler`.
+check_sweep_scheduler = check_scheduler
 
 Report = Callable[[str], None]
 
@@ -71,7 +71,7 @@ def _stop_pool(pool) -> None:
 CLAIM_POLL_S = 5.0
 
 
-def _run_serial(
+def run_serial(
     base, todo, frames, out_dir, finished, made_meanwhile, claim, report: Report
 ) -> None:
     """Run ``todo`` in order; points claimed by another process go last, and are taken
@@ -109,7 +109,7 @@ def _run_serial(
         pending = deferred
 
 
-def _run_processes(scheduler, base, todo, frames, out_dir, finished) -> None:
+def run_processes(scheduler, base, todo, frames, out_dir, finished) -> None:
     pool = ProcessPoolExecutor(
         max_workers=max(1, (os.cpu_count() or 2) // 2),
         initializer=_worker_init,
@@ -125,7 +125,7 @@ def _run_processes(scheduler, base, todo, frames, out_dir, finished) -> None:
     pool.shutdown(wait=True)
 
 
-def _run_dask(scheduler, base, todo, frames, out_dir, finished) -> None:
+def run_dask(scheduler, base, todo, frames, out_dir, finished) -> None:
     # dask is imported only here: serial and process sweeps never pay its start-up.
     from dask.distributed import Client, LocalCluster
     from dask.distributed import as_completed as dask_as_completed

@@ -1,7 +1,7 @@
 """The store shared between sweeps: one ``<fingerprint>.json`` per finished run.
 
 A point whose fully resolved configuration any sweep using the same store has
-already run is taken from it (:func:`_reuse_from_store`, relabelled with this
+already run is taken from it (:func:`reuse_from_store`, relabelled with this
 sweep's labels) instead of run again; every point a sweep finishes is added to it.
 A damaged stored run is reported by name and left out; :func:`seal_store` adds
 integrity records to the runs of a store written before records existed.
@@ -26,8 +26,8 @@ from soapy_pwfs.experiments.records import (
     unsealed_note,
     write_row,
 )
-from soapy_pwfs.experiments.sweep_point import _write_point, fingerprint
-from soapy_pwfs.experiments.sweep_tables import _relabel
+from soapy_pwfs.experiments.sweep_point import fingerprint, write_point
+from soapy_pwfs.experiments.sweep_tables import relabel
 
 __all__ = ["seal_store"]
 
@@ -37,7 +37,7 @@ Report = Callable[[str], None]
 _STORE_FILE = re.compile(r"[0-9a-f]{16}\.json")
 
 
-def _store_point(store: Path, row: dict) -> None:
+def store_point(store: Path, row: dict) -> None:
     store.mkdir(parents=True, exist_ok=True)
     write_row(store / f"{row['fingerprint']}.json", row)  # with its integrity record
 
@@ -46,7 +46,7 @@ def _store_point(store: Path, row: dict) -> None:
 _STORED_KEYS = ("fingerprint", "long_exposure_strehl", "photons_per_frame", "seed", "frames")
 
 
-def _stored_run(store: Path | None, fp: str) -> dict | None:
+def stored_run(store: Path | None, fp: str) -> dict | None:
     """The stored run of fingerprint ``fp``, if the store has a sound one."""
     if store is None:
         return None
@@ -68,7 +68,7 @@ def _sound(row: Any, fp: str) -> bool:
     )
 
 
-def _store_rows(
+def store_rows(
     store: Path, report: Report, fate: str = "it is recomputed when a sweep needs it"
 ) -> dict[str, dict]:
     """Runs of a shared store by fingerprint.
@@ -127,23 +127,23 @@ def seal_store(store: Path) -> tuple[int, int, list[str]]:
     return seal_folder(Path(store), lambda p: bool(_STORE_FILE.fullmatch(p.name)), check)
 
 
-def _reuse_from_store(store, points, configs, done, stale, out_dir, report) -> int:
+def reuse_from_store(store, points, configs, done, stale, out_dir, report) -> int:
     """Take the points not yet done from the shared store; returns how many."""
     if store is None:
         return 0
-    rows = _store_rows(store, report)
+    rows = store_rows(store, report)
     taken = 0
     for point in points:
         fp = fingerprint(configs[point.point_id])
         if point.point_id in done:
             if fp not in rows:  # made before this sweep had a store: share it now
-                _store_point(store, done[point.point_id])
+                store_point(store, done[point.point_id])
             continue
         row = rows.get(fp)
         if row is None:
             continue
-        done[point.point_id] = _relabel(row, point)
-        _write_point(out_dir, done[point.point_id])
+        done[point.point_id] = relabel(row, point)
+        write_point(out_dir, done[point.point_id])
         for ids in stale.values():
             if point.point_id in ids:
                 ids.remove(point.point_id)

@@ -5,7 +5,7 @@ results and bookkeeping (:data:`RESULT_KEYS`); nested values (:data:`NESTED_KEYS
 stay out of the CSV. ``results.csv`` has one row per finished point,
 ``results_mean.csv`` the mean and spread over seeds of each set of labels. A row
 made for another point (a stored run, a renamed curve) is relabelled with
-:func:`_relabel`.
+:func:`relabel`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from soapy_pwfs.cache import atomic_writer
 from soapy_pwfs.experiments.records import (
     RECORD_KEY,
     UNSEALED,
@@ -25,6 +24,7 @@ from soapy_pwfs.experiments.records import (
     row_problem,
 )
 from soapy_pwfs.experiments.sweep_grid import SweepPoint
+from soapy_pwfs.runtime.cache import atomic_writer
 
 __all__ = ["MEAN_COLUMNS", "NESTED_KEYS", "RESULT_KEYS"]
 
@@ -73,7 +73,7 @@ NESTED_KEYS = frozenset(
 )
 
 
-def _write_tables(out_dir: Path, rows: list[dict]) -> None:
+def write_tables(out_dir: Path, rows: list[dict]) -> None:
     if not rows:
         return
     skip = NESTED_KEYS
@@ -117,7 +117,7 @@ def _write_tables(out_dir: Path, rows: list[dict]) -> None:
             )
 
 
-def _relabel(row: Mapping[str, Any], point: SweepPoint) -> dict:
+def relabel(row: Mapping[str, Any], point: SweepPoint) -> dict:
     """A stored run under this sweep's point id, labels and overrides."""
     results = {
         k: v
@@ -149,6 +149,6 @@ _UNLABELLED = frozenset(
 )
 
 
-def _point_labels(row: Mapping[str, Any]) -> str:
+def point_labels(row: Mapping[str, Any]) -> str:
     """``key=value`` of the grid coordinates of a finished row."""
     return ", ".join(f"{k}={row[k]}" for k in row if k not in NESTED_KEYS and k not in _UNLABELLED)

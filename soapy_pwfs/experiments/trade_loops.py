@@ -24,12 +24,8 @@ from typing import Any
 import numpy as np
 
 from soapy_pwfs.errors import ConfigError
-from soapy_pwfs.experiments.detector_trade import (
-    Report,
-    TradeStudy,
-    layout_variants,
-    save_figure,
-)
+from soapy_pwfs.experiments.detector_trade import Report, TradeStudy, layout_variants
+from soapy_pwfs.experiments.trade_tables import save_figure
 
 #: Keys of a study's ``loops`` section.
 LOOP_KEYS = {"layouts", "stars", "magnitudes", "seeds", "frames", "set", "levels"}
@@ -274,7 +270,7 @@ def write_loop_tables(
     """``trade_loops.md`` / ``.json`` / ``.png`` in ``out_dir``, each written whole."""
     import json
 
-    from soapy_pwfs.cache import atomic_write_text
+    from soapy_pwfs.runtime.cache import atomic_write_text
 
     table = crossing_table(rows, study)
     md = out_dir / "trade_loops.md"

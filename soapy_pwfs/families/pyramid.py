@@ -290,6 +290,8 @@ class PyramidMember:
                 pupil_offset_px=self.pupil_offsets_px,
                 modulation_spacing_lambda_over_d=s.modulation_spacing_lambda_over_d,
                 spectral_sampling=self.sampling if spectral_sampling is None else spectral_sampling,
+                modulations=self.modulations,  # computed once, in from_config
+                channel_modulations=self.channel_modulations,
                 **extra,
             )
         except ParameterError as exc:

@@ -6,6 +6,6 @@ stream (:mod:`soapy_pwfs.loop.photon_stream`).
 """
 
 from soapy_pwfs.loop.simulation import FrameCallback, Simulation
-from soapy_pwfs.telemetry import LoopResult
+from soapy_pwfs.runtime.telemetry import LoopResult
 
 __all__ = ["FrameCallback", "LoopResult", "Simulation"]

@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from soapy_pwfs import stop_requests
 from soapy_pwfs.assembly.build import Components
 from soapy_pwfs.control.integrator import Integrator
 from soapy_pwfs.loop.gain_control import ModalGainControl
@@ -35,7 +34,8 @@ from soapy_pwfs.loop.modal_telemetry import ModalTelemetry
 from soapy_pwfs.loop.reconstruction import Reconstruction
 from soapy_pwfs.loop.side_work import SideWork
 from soapy_pwfs.loop.sources import FrameSource
-from soapy_pwfs.telemetry import LoopResult
+from soapy_pwfs.runtime import stop_requests
+from soapy_pwfs.runtime.telemetry import LoopResult
 
 
 @dataclass

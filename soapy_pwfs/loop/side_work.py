@@ -7,9 +7,9 @@ from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
-from soapy_pwfs.atmosphere import Atmosphere
 from soapy_pwfs.loop.modal_telemetry import ModalTelemetry
-from soapy_pwfs.science import ScienceCamera
+from soapy_pwfs.physics.atmosphere import Atmosphere
+from soapy_pwfs.physics.science import ScienceCamera
 
 
 class SideWork:

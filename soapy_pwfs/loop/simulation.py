@@ -19,8 +19,8 @@ from soapy_pwfs.loop.modal_telemetry import ModalTelemetry
 from soapy_pwfs.loop.photon_stream import PhotonStreamSource
 from soapy_pwfs.loop.reconstruction import Reconstruction
 from soapy_pwfs.loop.sources import FrameModelSource, FrameSource
-from soapy_pwfs.telemetry import LoopResult
-from soapy_pwfs.threads import single_threaded_blas
+from soapy_pwfs.runtime.telemetry import LoopResult
+from soapy_pwfs.runtime.threads import single_threaded_blas
 
 FrameCallback = Callable[[int, int, float], None]
 

@@ -15,8 +15,8 @@ from typing import Protocol
 
 import numpy as np
 
-from soapy_pwfs.atmosphere import Atmosphere
 from soapy_pwfs.families.sensor import PolychromaticSensor
+from soapy_pwfs.physics.atmosphere import Atmosphere
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Chromatic pupil dispersion of a pyramid prism: glass, deviation, pupil offsets.
 
-The model, step by step (DESIGN: plain parameters, no config import):
+The model, step by step (docs/design.md, section 1: plain parameters, no config import):
 
 1. **Glass.** The refractive index ``n(lambda)`` from the three-term Sellmeier formula
    ``n^2 - 1 = sum_i B_i lambda^2 / (lambda^2 - C_i)`` (lambda in um, C in um^2), with

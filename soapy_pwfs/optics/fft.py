@@ -3,7 +3,7 @@
 Plans are made once per (shape, direction) and kept; they transform their own aligned
 buffer in place and are *unnormalised* in both directions (the pyramid model divides
 by the known constant once). FFTW wisdom goes in and out as bytes through a
-:class:`WisdomStore` given by the caller (``soapy_pwfs.cache.WisdomFile`` keeps it on
+:class:`WisdomStore` given by the caller (``soapy_pwfs.runtime.cache.WisdomFile`` keeps it on
 disk so that FFTW_MEASURE planning is paid once per machine); this module reads and
 writes no files.
 
@@ -50,7 +50,8 @@ _WISDOM_SEPARATOR = b"\0"
 
 
 class WisdomStore(Protocol):
-    """Where FFTW wisdom bytes live between processes (e.g. ``soapy_pwfs.cache.WisdomFile``)."""
+    """Where FFTW wisdom bytes live between processes
+    (e.g. ``soapy_pwfs.runtime.cache.WisdomFile``)."""
 
     def read(self) -> bytes | None:
         """The stored wisdom, or None."""

@@ -1,6 +1,6 @@
 """Sampling of the pyramid sensor: phase grid, FFT grid, detector and focal field.
 
-The geometry is the same for every wavelength band (DESIGN section 4): the pupil images
+The geometry is the same for every wavelength band (docs/design.md, section 4): the pupil images
 are placed by the number of phase pixels across the pupil and the pupil separation
 only, so one :class:`PyramidGeometry` is shared by all monochromatic pyramids of a
 polychromatic sensor.

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from soapy_pwfs.compiled import compiled
 from soapy_pwfs.errors import ParameterError
+from soapy_pwfs.runtime.compiled import compiled
 
 
 @compiled(fastmath=True)

@@ -95,6 +95,10 @@ class PolychromaticPyramid:
         one per sample. None: achromatic prism.
     modulation_spacing_lambda_over_d : float
         Largest spacing of the default modulation points along the circle, lambda/D.
+    modulations, channel_modulations : sequence of BandModulation, optional
+        The bands' and the channels' modulation (radius, points), when the caller has
+        them already (the pyramid member computes them once for the plan); default:
+        computed here from the arguments above, by the same rule.
     spectral_sampling : SpectralSampling, optional
         Wavelength samples inside each band and their photon shares; its band centres
         must be ``wavelengths_nm``. Each sample gets the modulation radius of its own
@@ -119,6 +123,8 @@ class PolychromaticPyramid:
         pupil_offset_px: Sequence[float] | None = None,
         modulation_spacing_lambda_over_d: float = 1.0,
         spectral_sampling: SpectralSampling | None = None,
+        modulations: Sequence[BandModulation] | None = None,
+        channel_modulations: Sequence[BandModulation] | None = None,
     ) -> None:
         waves = [float(w) for w in wavelengths_nm]
         if not waves:
@@ -128,18 +134,20 @@ class PolychromaticPyramid:
                 "wavelengths_nm", f"must be strictly increasing, one entry per band (got {waves})"
             )
         sampling = _check_sampling(spectral_sampling, waves)
-        modulations = band_modulations(
-            waves,
-            diameter_m,
-            modulation_arcsec,
-            geometry,
-            n_modulation_points,
-            modulation_spacing_lambda_over_d,
-        )
+        if modulations is None:
+            modulations = band_modulations(
+                waves,
+                diameter_m,
+                modulation_arcsec,
+                geometry,
+                n_modulation_points,
+                modulation_spacing_lambda_over_d,
+            )
         # The propagator's "bands" are the channels: the bands themselves, or every
         # wavelength sample of every band.
-        channel_modulations = modulations
-        if sampling is not None:
+        if channel_modulations is None and sampling is None:
+            channel_modulations = modulations
+        elif channel_modulations is None:
             channel_modulations = band_modulations(
                 sampling.wavelengths_nm,
                 diameter_m,
@@ -147,6 +155,13 @@ class PolychromaticPyramid:
                 geometry,
                 _points_per_sample(n_modulation_points, sampling),
                 modulation_spacing_lambda_over_d,
+            )
+        channel_waves = waves if sampling is None else list(sampling.wavelengths_nm)
+        if [m.wavelength_nm for m in modulations] != waves or [
+            m.wavelength_nm for m in channel_modulations
+        ] != [float(w) for w in channel_waves]:
+            raise ParameterError(
+                "modulations", "must be those of wavelengths_nm and of the spectral samples"
             )
         if pupil is None:
             pupil = circular_pupil(geometry.n_phase, central_obstruction)

@@ -13,7 +13,7 @@ The five steps of the paper, for one wavelength:
 Step 2 is done by *shifting the analytic mask* rather than tilting the pupil:
 ``|IFFT(shift(F, m) * M)|^2 = |IFFT(F * M(v + m))|^2``. One forward FFT per band then
 serves every modulation point, and each point costs one inverse FFT; all bands and
-points go through one batched plan (DESIGN section 4). ``method="direct"`` keeps the
+points go through one batched plan (docs/design.md, section 4). ``method="direct"`` keeps the
 paper's literal tilt-the-pupil model as a reference.
 
 ``method="separable"`` (the default) computes exactly the same thing faster, with 1-D

@@ -161,6 +161,8 @@ def configuration(
     except ConfigError as exc:
         raise SoapyPluginError(soapy_key(exc.key, label), exc.reason) from None
     _refuse_keys_of_other_detectors(wfs_config, raw, detector, label)
+    _refuse_keys_of_other_types("wfs", wfs_type, wfs_config, raw, label)
+    _refuse_keys_of_other_types("detector", detector, wfs_config, raw, label)
     exposure = exposure_time_s(wfs_config, sim)
     flag = str(wfs_config.fftwFlag).upper()
     data: dict[str, Any] = {
@@ -226,6 +228,26 @@ def member_section(keys: tuple[MemberKey, ...], wfs_config, raw: Mapping[str, An
             continue
         out[key.name] = as_list(value) if key.is_sequence else value
     return out
+
+
+def _refuse_keys_of_other_types(section: str, chosen: str, wfs_config, raw, label: str) -> None:
+    """A plug-in key of another wavefront-sensor or detector type, set away from that
+    type's default, is an error naming it (the rule of soapy_pwfs's own YAML)."""
+    mine = {k.soapy for k in keys_of_member(section, chosen)}
+    registry = WAVEFRONT_SENSORS if section == "wfs" else DETECTORS
+    for name, member in registry:
+        for key in member_keys(section, member.Config):
+            if key.use != "plugin" or key.soapy in mine:
+                continue
+            value = declared_value(wfs_config, raw, key.soapy)
+            default = as_list(key.default) if key.is_sequence else key.default
+            if value is None or (as_list(value) if key.is_sequence else value) == default:
+                continue
+            raise SoapyPluginError(
+                f"{label}.{key.soapy}",
+                f"is a key of {section} type {name}, which {chosen} does not use: remove it "
+                f"(or set it to {key.default!r})",
+            )
 
 
 def _refuse_keys_of_other_detectors(wfs_config, raw, detector: str, label: str) -> None:

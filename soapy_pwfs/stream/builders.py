@@ -1,6 +1,6 @@
 """Frame builders: how detected photons become the WFS frames the reconstructor sees.
 
-A family (DESIGN section 1): ``frame_builder.type`` in the configuration picks a class
+A family (docs/design.md, section 1): ``frame_builder.type`` in the configuration picks a class
 from :data:`FRAME_BUILDERS`; each class validates its own keys (errors name the YAML
 key) and builds itself from the configuration. The stream loop feeds a builder with
 time-sorted photon events (:meth:`push`) and tells it when each sub-step of the

@@ -36,7 +36,7 @@ def reference_arrays() -> dict[str, np.ndarray]:
     import os
     import tempfile
 
-    from soapy_pwfs import atmosphere
+    from soapy_pwfs.physics import atmosphere
 
     atmosphere._screen_template.cache_clear()
 

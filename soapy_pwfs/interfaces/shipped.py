@@ -22,9 +22,9 @@ from pathlib import Path
 
 import yaml
 
-from soapy_pwfs.cache import atomic_write_bytes
 from soapy_pwfs.errors import ConfigError, OutputError
-from soapy_pwfs.preflight import check_output_dir
+from soapy_pwfs.interfaces.preflight import check_output_dir
+from soapy_pwfs.runtime.cache import atomic_write_bytes
 
 #: The package that ``conf/`` installs as.
 CONF_PACKAGE = "soapy_pwfs._conf"

@@ -45,7 +45,7 @@ STANDARD_BANDS: Final[dict[str, tuple[float, float]]] = _build_standard_bands()
 """Band name -> (centre_um, width_um). See the source comment above."""
 
 
-def _check_band_name(band: object, parameter: str) -> str:
+def check_band_name(band: object, parameter: str) -> str:
     if not isinstance(band, str) or band not in STANDARD_BANDS:
         raise ParameterError(
             parameter,
@@ -73,12 +73,12 @@ def zero_point_photons_s_m2_um(band: str) -> float:
     photon flux (photons s^-1 m^-2) over the band; dividing by the band width in um gives
     F_nu * 1.51e7 / lambda_um. V: 9.99e10, H: 1.02e10 (Bessell: 1.0e11, 1.0e10).
     """
-    band = _check_band_name(band, "band")
+    band = check_band_name(band, "band")
     _centre_um, width_um = STANDARD_BANDS[band]
     return float(aotools.magnitude_to_flux(0.0, band)) / width_um
 
 
-def _reference_photon_flux_s_m2(magnitude: float, reference_band: str) -> float:
+def reference_photon_flux_s_m2(magnitude: float, reference_band: str) -> float:
     """Photons s^-1 m^-2 of a star over the whole standard width of its band."""
     _centre_um, width_um = STANDARD_BANDS[reference_band]
     return zero_point_photons_s_m2_um(reference_band) * width_um * 10.0 ** (-0.4 * magnitude)

@@ -64,7 +64,7 @@ def make_kl_modes(n_modes: int, pupil: np.ndarray, central_obstruction: float) -
 
 class Mirror(Protocol):
     """What the loop asks of a deformable mirror (:class:`ModalDM`,
-    :class:`soapy_pwfs.dm_actuators.ActuatorDM`)."""
+    :class:`soapy_pwfs.physics.dm_actuators.ActuatorDM`)."""
 
     pupil: np.ndarray
 

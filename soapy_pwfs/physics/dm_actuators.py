@@ -1,6 +1,6 @@
 """A deformable mirror of actuators whose modal basis never needs a (modes x pixels) array.
 
-The KL DM of :mod:`soapy_pwfs.dm` stores every mode on the pupil: ``modes x pixels``
+The KL DM of :mod:`soapy_pwfs.physics.dm` stores every mode on the pupil: ``modes x pixels``
 floats, 50 MB at 8 m but 27 GB for an ELT's 12 000 modes at 750 phase px. This mirror
 stores instead
 

@@ -1,4 +1,4 @@
-"""The run folder (DESIGN section 5): resolved config, summary, telemetry, figures.
+"""The run folder (docs/design.md, section 5): resolved config, summary, telemetry, figures.
 
 :func:`check_run_folder` runs before any computation: it refuses an ``--out`` that is
 a file, lies under a file, cannot be written, or is a non-empty folder that is not a
@@ -28,7 +28,12 @@ from soapy_pwfs.analysis.og_figures import plot_estimated_gains
 from soapy_pwfs.analysis.run_budget import run_error_budget, write_budget_figures
 from soapy_pwfs.assembly.build import Components
 from soapy_pwfs.assembly.plan import resolve
-from soapy_pwfs.cache import (
+from soapy_pwfs.config.loader import dump_config
+from soapy_pwfs.config.schema import SimulationConfig
+from soapy_pwfs.control.dither import optical_gain_source
+from soapy_pwfs.errors import ConfigError, OutputError
+from soapy_pwfs.interfaces.info import derived_quantities
+from soapy_pwfs.runtime.cache import (
     LockHeldError,
     atomic_write_text,
     exclusive_lock,
@@ -38,12 +43,7 @@ from soapy_pwfs.cache import (
     remove_dead_staging,
     staging_folder,
 )
-from soapy_pwfs.config.loader import dump_config
-from soapy_pwfs.config.schema import SimulationConfig
-from soapy_pwfs.control.dither import optical_gain_source
-from soapy_pwfs.errors import ConfigError, OutputError
-from soapy_pwfs.info import derived_quantities
-from soapy_pwfs.telemetry import LoopResult
+from soapy_pwfs.runtime.telemetry import LoopResult
 
 #: Files that make a folder a run folder (which a new run may replace).
 RUN_FOLDER_FILES = ("summary.json", "telemetry.npz", "config.yaml")
@@ -58,7 +58,7 @@ def run_folder_bytes(config: SimulationConfig, derived: dict | None = None) -> i
     compress): with ``output.save_modal_telemetry``, true and measured modes and each
     band's reconstruction per frame; the on-line optical gains; the long-exposure PSF
     and the last detector frames; plus :data:`RUN_FOLDER_FIXED_BYTES` for figures,
-    config and summary. ``derived``: :func:`~soapy_pwfs.info.derived_quantities` of
+    config and summary. ``derived``: :func:`~soapy_pwfs.interfaces.info.derived_quantities` of
     ``config`` when the caller has it already.
     """
     sampling = (derived if derived is not None else derived_quantities(resolve(config)))["sampling"]

@@ -6,8 +6,8 @@ model here. Two spectral models are offered for comparison: a zero-colour (A0V-l
 ``"stellar"`` spectrum interpolated between standard band zero points, and a Planck
 ``"blackbody"`` spectrum normalised to the magnitude in a reference band; ``"table"``
 normalises a tabulated spectrum the same way. The models' spectra and their share
-inside each band are :mod:`~soapy_pwfs.source_spectrum`'s, the bands and zero points
-:mod:`~soapy_pwfs.photometric_bands`'.
+inside each band are :mod:`~soapy_pwfs.physics.source_spectrum`'s, the bands and zero points
+:mod:`~soapy_pwfs.physics.photometric_bands`'.
 
 All counts are photons *arriving* at the wavefront sensor (after ``throughput``, before
 detector quantum efficiency, which the detector model applies). They are means: photon
@@ -26,17 +26,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from soapy_pwfs.errors import ParameterError
-from soapy_pwfs.photometric_bands import (
+from soapy_pwfs.physics.photometric_bands import (
     NM_PER_UM,
     STANDARD_BANDS,
-    _check_band_name,
-    _reference_photon_flux_s_m2,
+    check_band_name,
+    reference_photon_flux_s_m2,
 )
-from soapy_pwfs.source_spectrum import (
+from soapy_pwfs.physics.source_spectrum import (
     MODELS,
     SpectrumTable,
-    _log_planck_photon_radiance,
-    _zero_colour_density_s_m2_um,
+    log_planck_photon_radiance,
+    zero_colour_density_s_m2_um,
 )
 
 __all__ = [
@@ -172,7 +172,7 @@ def _band_integral_relative(
     half = 0.5 * (upper_um - lower_um)
     mid = 0.5 * (upper_um + lower_um)
     wavelength_um = mid[:, None] + half[:, None] * nodes[None, :]
-    integrand = np.exp(_log_planck_photon_radiance(wavelength_um, temperature_k) - log_offset)
+    integrand = np.exp(log_planck_photon_radiance(wavelength_um, temperature_k) - log_offset)
     return half * (integrand @ weights)
 
 
@@ -186,7 +186,7 @@ def _stellar_band_integral(
     nodes, weights = np.polynomial.legendre.leggauss(_N_QUADRATURE_NODES)
     half = 0.5 * widths_um
     wavelength_um = centres_um[:, None] + half[:, None] * nodes[None, :]
-    return half * (_zero_colour_density_s_m2_um(wavelength_um) @ weights)
+    return half * (zero_colour_density_s_m2_um(wavelength_um) @ weights)
 
 
 def _blackbody_photon_flux_s_m2(
@@ -201,7 +201,7 @@ def _blackbody_photon_flux_s_m2(
     ref_upper = np.array([ref_centre_um + 0.5 * ref_width_um])
     # Work relative to the spectrum at the reference centre so that the ratio of band
     # integrals stays representable however extreme the temperature.
-    log_offset = float(_log_planck_photon_radiance(np.array([ref_centre_um]), temperature_k)[0])
+    log_offset = float(log_planck_photon_radiance(np.array([ref_centre_um]), temperature_k)[0])
     reference = _band_integral_relative(ref_lower, ref_upper, temperature_k, log_offset)[0]
     bands = _band_integral_relative(
         centres_um - 0.5 * widths_um, centres_um + 0.5 * widths_um, temperature_k, log_offset
@@ -209,7 +209,7 @@ def _blackbody_photon_flux_s_m2(
     # Normalisation: the photon count over the reference band's top-hat width equals that
     # of a star of this magnitude in that band, i.e. its reference-band magnitude is
     # `magnitude`.
-    flux = _reference_photon_flux_s_m2(magnitude, reference_band) * bands / reference
+    flux = reference_photon_flux_s_m2(magnitude, reference_band) * bands / reference
     if not np.all(np.isfinite(flux)):
         raise ParameterError(
             "temperature_k",
@@ -286,7 +286,7 @@ def photons_per_frame(
     magnitude = _check_magnitude(magnitude)
     if not isinstance(model, str) or model not in MODELS:
         raise ParameterError("model", f"unknown model {model!r}; use one of {', '.join(MODELS)}")
-    reference_band = _check_band_name(reference_band, "reference_band")
+    reference_band = check_band_name(reference_band, "reference_band")
     centres_nm = _as_1d_positive(band_wavelengths_nm, "band_wavelengths_nm", "nm")
     n_bands = centres_nm.size
     widths_nm: NDArray[np.float64] | None = None
@@ -321,7 +321,7 @@ def photons_per_frame(
 
     area_s = collecting_area_m2(diameter, obstruction) * frame_time
     if model == "equal":
-        flux = np.full(n_bands, _reference_photon_flux_s_m2(magnitude, reference_band))
+        flux = np.full(n_bands, reference_photon_flux_s_m2(magnitude, reference_band))
         return flux * area_s * transmission
 
     assert widths_nm is not None  # checked above; narrows the type
@@ -383,7 +383,7 @@ def _table_photon_flux_s_m2(
         raise ParameterError(
             "spectrum_csv", f"{spectrum.source}: no flux in the reference band {reference_band}"
         )
-    return _reference_photon_flux_s_m2(magnitude, reference_band) * (
+    return reference_photon_flux_s_m2(magnitude, reference_band) * (
         spectrum.integral(lower, upper) / reference
     )
 
@@ -422,7 +422,7 @@ def magnitude_for_photons(
     float or numpy.ndarray
         Magnitude(s) in ``reference_band``; a float for scalar input.
     """
-    reference_band = _check_band_name(reference_band, "reference_band")
+    reference_band = check_band_name(reference_band, "reference_band")
     diameter, obstruction, frame_time = _check_telescope(
         diameter_m, central_obstruction, frame_time_s
     )
@@ -440,7 +440,7 @@ def magnitude_for_photons(
             "photons_per_frame", f"must be finite and > 0 (got {photons_per_frame!r})"
         )
     mag0_photons = (
-        _reference_photon_flux_s_m2(0.0, reference_band)
+        reference_photon_flux_s_m2(0.0, reference_band)
         * collecting_area_m2(diameter, obstruction)
         * frame_time
         * transmission

@@ -1,7 +1,7 @@
 """What a closed-loop run returns: per-frame telemetry and the summary scalars.
 
 The one loop (:mod:`soapy_pwfs.loop.engine`), on the frame model or the photon stream,
-returns a :class:`LoopResult`; :mod:`soapy_pwfs.outputs` writes it.
+returns a :class:`LoopResult`; :mod:`soapy_pwfs.interfaces.outputs` writes it.
 """
 
 from __future__ import annotations

@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 
 from soapy_pwfs.assembly.plan import Plan, resolve
-from soapy_pwfs.atmosphere import r0_at_wavelength
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.families.protocols import EnergyResolvingMember
+from soapy_pwfs.physics.atmosphere import r0_at_wavelength
 
 
 def derived_quantities(plan: Plan | SimulationConfig) -> dict:
@@ -118,7 +118,7 @@ def fitting_servo_budget(config: SimulationConfig) -> dict:
 def _mirror_text(config: SimulationConfig) -> str:
     if config.dm.basis != "actuator_kl":
         return ""
-    from soapy_pwfs.dm_actuators import default_actuators_across
+    from soapy_pwfs.physics.dm_actuators import default_actuators_across
 
     across = config.dm.actuators_across or default_actuators_across(config.dm.n_modes)
     return f" of a {across}-across actuator mirror"

@@ -9,7 +9,7 @@ Across a band the photons are not all at its centre: :func:`sample_weights` give
 share of a band's photons in each wavelength sample of a
 :class:`~soapy_pwfs.optics.spectral.SpectralSampling` and :func:`channel_spectra` the
 true-wavelength distribution of each sample's photons (docs/broadband.md). How many
-photons a magnitude gives is :mod:`~soapy_pwfs.photometry`'s.
+photons a magnitude gives is :mod:`~soapy_pwfs.physics.photometry`'s.
 
 Units: wavelengths in nm at the interface, micrometres where the zero points are
 tabulated.
@@ -27,7 +27,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from soapy_pwfs.errors import ParameterError
-from soapy_pwfs.photometric_bands import NM_PER_UM, STANDARD_BANDS, zero_point_photons_s_m2_um
+from soapy_pwfs.physics.photometric_bands import (
+    NM_PER_UM,
+    STANDARD_BANDS,
+    zero_point_photons_s_m2_um,
+)
 
 __all__ = [
     "MODELS",
@@ -50,7 +54,7 @@ M_PER_UM: Final[float] = 1.0e-6
 MODELS: Final[tuple[str, ...]] = ("equal", "stellar", "blackbody", "table")
 
 
-def _zero_colour_density_s_m2_um(wavelength_um: NDArray[np.float64]) -> NDArray[np.float64]:
+def zero_colour_density_s_m2_um(wavelength_um: NDArray[np.float64]) -> NDArray[np.float64]:
     """Zero-point photon flux density, interpolated log-log between the band centres."""
     nodes = sorted(STANDARD_BANDS.items(), key=lambda item: item[1][0])
     log_centres = np.log([centre for _, (centre, _w) in nodes])
@@ -58,7 +62,7 @@ def _zero_colour_density_s_m2_um(wavelength_um: NDArray[np.float64]) -> NDArray[
     return np.exp(np.interp(np.log(wavelength_um), log_centres, log_zero_points))
 
 
-def _log_planck_photon_radiance(
+def log_planck_photon_radiance(
     wavelength_um: NDArray[np.float64], temperature_k: float
 ) -> NDArray[np.float64]:
     """Natural log of the Planck photon spectral radiance, up to an additive constant.
@@ -242,15 +246,15 @@ def spectral_shape(
     if model == "equal":
         return None
     if model == "stellar":
-        return lambda wl: _zero_colour_density_s_m2_um(np.asarray(wl) / NM_PER_UM)
+        return lambda wl: zero_colour_density_s_m2_um(np.asarray(wl) / NM_PER_UM)
     if model == "blackbody":
         if temperature_k is None or not temperature_k > 0:
             raise ParameterError("temperature_k", "is required by model='blackbody'; give it in K")
         temperature = float(temperature_k)
         # Relative to the density at 1 um, so the exponent stays representable.
-        offset = float(_log_planck_photon_radiance(np.array([1.0]), temperature)[0])
+        offset = float(log_planck_photon_radiance(np.array([1.0]), temperature)[0])
         return lambda wl: np.exp(
-            _log_planck_photon_radiance(np.asarray(wl) / NM_PER_UM, temperature) - offset
+            log_planck_photon_radiance(np.asarray(wl) / NM_PER_UM, temperature) - offset
         )
     if model == "table":
         if spectrum is None:

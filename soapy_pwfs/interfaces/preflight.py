@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from soapy_pwfs.cache import probe_writable
 from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.config.strict_yaml import short_repr
 from soapy_pwfs.errors import ConfigError
+from soapy_pwfs.runtime.cache import probe_writable
 
 
 def physical_memory_bytes() -> int:

@@ -7,13 +7,13 @@ frames and prints the H-band Strehl. Run: ``python examples/quickstart.py``.
 
 import numpy as np
 
-from soapy_pwfs.atmosphere import Atmosphere, Layer
 from soapy_pwfs.control import Integrator, svd_control_matrix
 from soapy_pwfs.detectors.mkid import MKIDDetector
-from soapy_pwfs.dm import ModalDM, make_kl_modes
 from soapy_pwfs.families.pyramid import pyramid_sensor
 from soapy_pwfs.optics import PolychromaticPyramid, circular_pupil, make_geometry
-from soapy_pwfs.science import ScienceCamera
+from soapy_pwfs.physics.atmosphere import Atmosphere, Layer
+from soapy_pwfs.physics.dm import ModalDM, make_kl_modes
+from soapy_pwfs.physics.science import ScienceCamera
 
 D, obstruction, frame_time = 4.0, 0.14, 1e-3
 geometry = make_geometry(detector_pupil_px=20, oversampling=2, pupil_separation_px=4)

@@ -540,3 +540,17 @@ def test_claims_torn_or_from_another_host_expire(tmp_path):
     assert mine is not None and json.loads(mine.read_text())["pid"] == os.getpid()
     release(mine)
     assert not mine.exists()
+
+
+def test_the_sweep_definition_writes_shared_values_in_full(tmp_path):
+    """Two variants sharing one list object: sweep.yaml spells it twice, no YAML anchor."""
+    import yaml
+
+    from soapy_pwfs.experiments import sweep
+
+    shared = [585, 855]
+    variants = {"a": {"wfs.wavelengths_nm": shared}, "b": {"wfs.wavelengths_nm": shared}}
+    sweep._write_definition(tmp_path, "base.yaml", {}, {}, variants, [1, 2], 100)
+    text = (tmp_path / "sweep.yaml").read_text()
+    assert "&id" not in text and "*id" not in text
+    assert yaml.safe_load(text)["variants"]["b"]["wfs.wavelengths_nm"] == shared

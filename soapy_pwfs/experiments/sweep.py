@@ -329,11 +329,19 @@ def _check_sweep_inputs(
     check_sweep_scheduler(scheduler)
 
 
+class _PlainDumper(yaml.SafeDumper):
+    """Writes a value shared by several variants in full each time (no ``&id001``
+    anchors): the file is for people, and is the same whether values are shared."""
+
+    def ignore_aliases(self, data) -> bool:
+        return True
+
+
 def _write_definition(out_dir, config_path, overrides, grid, variants, seed_list, frames) -> None:
     """``sweep.yaml``: what the folder holds, for people (resume reads the points)."""
     atomic_write_text(
         out_dir / "sweep.yaml",
-        yaml.safe_dump(
+        yaml.dump(
             {
                 "config": str(config_path),
                 "set": {k: v for k, v in (overrides or {}).items()},
@@ -344,5 +352,6 @@ def _write_definition(out_dir, config_path, overrides, grid, variants, seed_list
                 "version": __version__,
             },
             sort_keys=False,
+            Dumper=_PlainDumper,
         ),
     )

@@ -66,6 +66,7 @@ nav:
       - Configuration reference: configuration.md
       - Reproducing the paper: reproducing_the_paper.md
       - Results of record: results.md
+      - Runs that stop at a precision: precision.md
       - Inside Soapy: soapy.md
       - Reliability: reliability.md
   - Physics and models:

@@ -23,7 +23,7 @@ from soapy_pwfs.config.schema_control import ControlConfig
 #: Revision of the schema. Revision 1 is the schema of the first campaign of record
 #: (results/paper/store), whose keys carry no ``since``; a key added later carries
 #: ``since=<the revision that added it>`` (today's: this value).
-SCHEMA_REVISION = 4
+SCHEMA_REVISION = 5
 
 
 @dataclass(frozen=True)
@@ -269,6 +269,24 @@ class LoopConfig:
     frames: int = spec(1000, "Frames to simulate.", "frames", ge=1)
     burn_in_frames: int = spec(
         100, "Frames excluded from the long-exposure Strehl.", "frames", ge=0
+    )
+    strehl_precision: float = spec(
+        0.0,
+        "Stop once the long-exposure Strehl's standard error (batch means, corrected "
+        "for the batches' correlation) is at or below this; loop.frames is then the "
+        "most frames. 0: run loop.frames (docs/precision.md).",
+        "",
+        ge=0,
+        lt=1,
+        since=5,
+    )
+    precision_batch_frames: int = spec(
+        50,
+        "Frames per batch of that error: longer than the turbulence's correlation time "
+        "(about D / wind speed); at least 10 batches before a stop.",
+        "frames",
+        ge=1,
+        since=5,
     )
 
 

@@ -136,6 +136,8 @@ def run_point(base: Mapping[str, Any], point: SweepPoint, frames: int | None, ou
         "version": __version__,
         "config": config_to_dict(config),
     }
+    if result.precision is not None:  # loop.strehl_precision: the stopping rule's record
+        row["precision"] = result.precision
     write_point(Path(out_dir), row)
     return row
 

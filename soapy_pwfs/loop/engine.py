@@ -23,6 +23,7 @@ import functools
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,12 +69,16 @@ def run_loop(
     on_frame=None,
     keep_residuals_at: frozenset[int] = frozenset(),
     gains: ModalGainControl | None = None,
+    until: Callable[[int], bool] | None = None,
 ) -> LoopResult:
     """Run ``n_frames`` loop frames (modulation cycles) with ``source``'s measurements.
 
     ``gains``: the optimised modal gains (``control.modal_gains: optimized``), fed each
     measurement before the integrator steps; its dither probe, if any, is added to the
     commands sent to the DM (not to the integrator's state).
+
+    ``until(k)``, asked after each frame ``k``, ends the run when True (a precision
+    reached: :mod:`soapy_pwfs.loop.precision`); the result holds the frames done.
 
     A KeyboardInterrupt ends the loop after the sub-step in progress: the finished
     frames are returned, flagged ``interrupted``.
@@ -131,6 +136,8 @@ def run_loop(
             done = k + 1
             if on_frame is not None:
                 on_frame(k, n_frames, strehl)
+            if until is not None and until(k):
+                break
     except KeyboardInterrupt:
         # Finished frames are kept: the caller writes what was done.
         interrupted = True

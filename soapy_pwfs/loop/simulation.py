@@ -17,6 +17,7 @@ from soapy_pwfs.loop.engine import run_loop
 from soapy_pwfs.loop.gain_control import ModalGainControl, OpticalGainProbe
 from soapy_pwfs.loop.modal_telemetry import ModalTelemetry
 from soapy_pwfs.loop.photon_stream import PhotonStreamSource
+from soapy_pwfs.loop.precision import StrehlPrecision
 from soapy_pwfs.loop.reconstruction import Reconstruction
 from soapy_pwfs.loop.sources import FrameModelSource, FrameSource
 from soapy_pwfs.runtime.telemetry import LoopResult
@@ -120,6 +121,14 @@ class Simulation:
             if (keep_modes and gains is None)
             else ()
         )
+        precision = None
+        if cfg.loop.strehl_precision > 0:
+            precision = StrehlPrecision(
+                c.science,
+                cfg.loop.burn_in_frames,
+                cfg.loop.precision_batch_frames,
+                cfg.loop.strehl_precision,
+            )
         result = run_loop(
             c,
             source,
@@ -130,7 +139,10 @@ class Simulation:
             on_frame,
             frozenset(keep_residuals_at) | frozenset(probe_at),
             gains,
+            until=precision,
         )
+        if precision is not None:
+            result.precision = precision.summary()
         if probe_at:
             probe = OpticalGainProbe(c)
             for k in probe_at:

@@ -41,6 +41,10 @@ class LoopResult:
     #: residuals of the analysed frames (fixed gains with modal telemetry): what the
     #: error budget divides by (soapy_pwfs.analysis.run_budget)
     budget_optical_gains: np.ndarray | None = None
+    #: ``loop.strehl_precision > 0``: the stopping rule's target, whether it was reached,
+    #: the batch-means error and each batch's long-exposure Strehl
+    #: (soapy_pwfs.loop.precision)
+    precision: dict | None = None
 
     def summary(self, burn_in: int) -> dict:
         """Scalars for summary.json.
@@ -64,6 +68,8 @@ class LoopResult:
             "interrupted": self.interrupted,
             "empty_frames": self.empty_frames,
         }
+        if self.precision is not None:
+            out["precision"] = self.precision
         if not len(rms):
             out["note"] = (
                 f"stopped after {len(self.strehl)} frames, before the end of the "

@@ -554,3 +554,20 @@ def test_the_sweep_definition_writes_shared_values_in_full(tmp_path):
     text = (tmp_path / "sweep.yaml").read_text()
     assert "&id" not in text and "*id" not in text
     assert yaml.safe_load(text)["variants"]["b"]["wfs.wavelengths_nm"] == shared
+
+
+@pytest.mark.slow
+def test_sweep_precision_stops_each_point_at_its_target(tmp_path):
+    """``sweep --precision``: each point stops at its own error (recorded with its batch
+    Strehls), at most --frames frames."""
+    import json
+
+    from soapy_pwfs import cli
+
+    cfg, out = _base(tmp_path, frames=400, numerics={"fft_planner": "estimate"}), tmp_path / "s"
+    args = ["sweep", str(cfg), "--out", str(out), "--seeds", "1", "--no-figures"]
+    status = cli.main([*args, "--precision", "0.05", "--set", "loop.precision_batch_frames=10"])
+    assert status == 0
+    (point,) = [json.loads(p.read_text()) for p in (out / "points").glob("*.json")]
+    assert point["precision"]["reached"] and point["precision"]["standard_error"] <= 0.05
+    assert point["frames"] < 400 and len(point["precision"]["batch_strehls"]) >= 10

@@ -6,7 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from soapy_pwfs.cli.common import add_set_option, parse_overrides, with_config, yaml_value
+from soapy_pwfs.cli.common import (
+    UsageError,
+    add_set_option,
+    parse_overrides,
+    with_config,
+    yaml_value,
+)
 from soapy_pwfs.errors import ConfigError
 
 
@@ -42,7 +48,7 @@ def cmd_sweep(args) -> int:
         variants=variants,
         scheduler=args.scheduler,
         progress=lambda line: print(line, file=sys.stderr),
-        overrides=parse_overrides(args.set),
+        overrides=with_precision(parse_overrides(args.set), args.precision),
         store=args.store,
         max_points=args.max_points,
     )
@@ -64,7 +70,7 @@ def cmd_paper(args) -> int:
     variants = [v.strip() for v in args.variants.split(",")] if args.variants else None
     if variants and len(definitions) > 1:
         raise ConfigError("--variants", "names curves of one definition: give only one")
-    overrides = parse_overrides(args.set)
+    overrides = with_precision(parse_overrides(args.set), args.precision)
     # Every definition is read before any runs: a typo in the last must not wait hours.
     names = [load_paper_figure(d, args.profile, overrides, variants).name for d in definitions]
     for definition, name in zip(definitions, names, strict=True):
@@ -85,6 +91,28 @@ def cmd_paper(args) -> int:
         for path in paths:
             print(f"wrote {path}")
     return 0
+
+
+def with_precision(overrides: dict, precision: float | None) -> dict:
+    """``--precision E``: every run stops at a long-exposure Strehl error of ``E``
+    (``loop.strehl_precision``; its frames are then the most frames)."""
+    if precision is None:
+        return overrides
+    if "loop.strehl_precision" in overrides:
+        raise UsageError("--precision", "sets loop.strehl_precision: give it or the --set")
+    if not 0 < precision < 1:
+        raise UsageError("--precision", f"must be a Strehl error in (0, 1) (got {precision})")
+    return {**overrides, "loop.strehl_precision": precision}
+
+
+def add_precision_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--precision",
+        type=float,
+        metavar="E",
+        help="stop each run once its long-exposure Strehl's standard error is <= E "
+        "(loop.strehl_precision, docs/precision.md); the frames become the most frames",
+    )
 
 
 def add_sweep_command(sub, common: argparse.ArgumentParser) -> None:
@@ -123,6 +151,7 @@ def add_sweep_command(sub, common: argparse.ArgumentParser) -> None:
         help="folder of finished runs shared between sweeps: a run with the same resolved "
         "configuration is taken from it instead of run again",
     )
+    add_precision_option(p)
     p.set_defaults(func=cmd_sweep)
 
 
@@ -163,4 +192,5 @@ def add_paper_command(sub, common: argparse.ArgumentParser) -> None:
         "processes or machines that share the store, each with its own --out; then "
         "--tables-only tabulates every curve from the store)",
     )
+    add_precision_option(p)
     p.set_defaults(func=cmd_paper)

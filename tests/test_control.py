@@ -169,3 +169,65 @@ def test_channel_slices_cover_each_band_of_the_slope_vector(two_band):
     n_valid = int(sensor.signals.valid.sum())
     assert sensor.n_slopes == two_band.interaction.shape[0] == 2 * 2 * n_valid
     assert sensor.channel_slices == [slice(0, 2 * n_valid), slice(2 * n_valid, 4 * n_valid)]
+
+
+def _matrix_of_condition(rng, n_slopes: int, n_modes: int, kappa: float) -> np.ndarray:
+    u, _ = np.linalg.qr(rng.normal(size=(n_slopes, n_modes)))
+    v, _ = np.linalg.qr(rng.normal(size=(n_modes, n_modes)))
+    s = np.geomspace(1.0, 1.0 / kappa, n_modes)
+    return (u * s) @ v.T
+
+
+def test_the_normal_equations_give_the_svds_control_matrix():
+    """Plain, weighted, truncated (count and rcond) and chunked: the same matrix, the
+    same singular values and the same removed modes as the SVD, for a condition number
+    of 100 (relative difference ~ kappa^2 eps)."""
+    from soapy_pwfs.control.reconstructor import normal_equations_control_matrix
+
+    rng = np.random.default_rng(2)
+    h = _matrix_of_condition(rng, 300, 40, 100.0)
+    w = rng.uniform(0.5, 2.0, 300)
+    for kwargs in ({}, {"row_weights": w}, {"truncate_count": 5}, {"rcond": 0.05}):
+        exact = svd_control_matrix(h, **kwargs)
+        fast = normal_equations_control_matrix(h, chunk_rows=64, **kwargs)
+        scale = np.abs(exact.matrix).max()
+        assert np.abs(fast.matrix - exact.matrix).max() / scale < 1e-10, kwargs
+        np.testing.assert_allclose(fast.singular_values, exact.singular_values, rtol=1e-10)
+        assert fast.n_removed == exact.n_removed and fast.removed_modes == exact.removed_modes
+    one_block = normal_equations_control_matrix(h, chunk_rows=10**6).matrix
+    np.testing.assert_allclose(one_block, normal_equations_control_matrix(h, chunk_rows=7).matrix,
+                               rtol=0, atol=1e-12 * np.abs(one_block).max())  # fmt: skip
+
+
+def test_the_normal_equations_lose_precision_as_the_condition_number_squared():
+    """The documented limit: the error against the SVD grows as kappa^2 (1e2 -> 1e4:
+    about 1e4 times larger) and stays below 100 kappa^2 eps."""
+    from soapy_pwfs.control.reconstructor import normal_equations_control_matrix
+
+    rng = np.random.default_rng(4)
+    errors = {}
+    for kappa in (1e2, 1e4):
+        h = _matrix_of_condition(rng, 200, 30, kappa)
+        exact = svd_control_matrix(h).matrix
+        fast = normal_equations_control_matrix(h).matrix
+        errors[kappa] = np.abs(fast - exact).max() / np.abs(exact).max()
+        assert errors[kappa] < 100 * kappa**2 * np.finfo(float).eps
+    assert errors[1e4] > 100 * errors[1e2]
+
+
+def test_control_inverse_normal_equations_closes_the_same_loop():
+    """``control.inverse: normal_equations`` in a closed loop: the Strehl of the SVD's to
+    1e-9 (the same control matrix to ~1e-13, the same noise draws)."""
+    from soapy_pwfs.assembly import config_from_dict
+    from soapy_pwfs.loop import Simulation
+    from tests.helpers import small
+
+    def run(inverse):
+        cfg = small(
+            control={"inverse": inverse},
+            loop={"frames": 40, "burn_in_frames": 10},
+            numerics={"fft_planner": "estimate", "cache": False},
+        )
+        return Simulation(config_from_dict(cfg)).run().strehl
+
+    np.testing.assert_allclose(run("normal_equations"), run("svd"), rtol=0, atol=1e-9)

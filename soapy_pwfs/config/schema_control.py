@@ -47,6 +47,16 @@ class ControlConfig:
     svd_rcond: float | None = spec(
         None, "Also zero singular values below rcond * s_max.", "", ge=0, lt=1
     )
+    inverse: str = spec(
+        "svd",
+        "How the svd / weighted reconstructors invert: svd (numpy's SVD, the reference) "
+        "or normal_equations (the eigen-decomposition of H^T W^2 H summed over blocks of "
+        "rows: no second copy of the interaction matrix, for thousands of modes; relative "
+        "error ~ condition number^2 x 1e-16).",
+        "",
+        choices=("svd", "normal_equations"),
+        since=5,
+    )
     pushpull_nm: float = spec(10.0, "Push-pull calibration amplitude per mode (RMS).", "nm", gt=0)
     optical_gain_compensation: str = spec(
         "none",

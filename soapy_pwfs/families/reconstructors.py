@@ -16,7 +16,12 @@ import numpy as np
 
 from soapy_pwfs.config.registry import RECONSTRUCTORS
 from soapy_pwfs.config.schema import SimulationConfig
-from soapy_pwfs.control.reconstructor import ControlMatrix, mmse_control_matrix, svd_control_matrix
+from soapy_pwfs.control.reconstructor import (
+    ControlMatrix,
+    mmse_control_matrix,
+    normal_equations_control_matrix,
+    svd_control_matrix,
+)
 from soapy_pwfs.errors import ConfigError
 
 
@@ -27,6 +32,7 @@ class SVDReconstructor:
 
     truncate_count: int = 0
     rcond: float | None = None
+    inverse: str = "svd"
     noise_weighted: ClassVar[bool] = False
     least_squares: ClassVar[bool] = True
     type_name: ClassVar[str]
@@ -39,7 +45,7 @@ class SVDReconstructor:
                 "control.svd_truncate_count",
                 f"must be smaller than dm.n_modes ({config.dm.n_modes})",
             )
-        return cls(ctl.svd_truncate_count, ctl.svd_rcond)
+        return cls(ctl.svd_truncate_count, ctl.svd_rcond, ctl.inverse)
 
     def control_matrix(
         self,
@@ -48,7 +54,8 @@ class SVDReconstructor:
         mode_variance_nm2: Callable[[], np.ndarray],
     ) -> ControlMatrix:
         weights = 1.0 / np.sqrt(noise_variance()) if self.noise_weighted else None
-        return svd_control_matrix(interaction, self.truncate_count, self.rcond, weights)
+        invert = svd_control_matrix if self.inverse == "svd" else normal_equations_control_matrix
+        return invert(interaction, self.truncate_count, self.rcond, weights)
 
 
 @RECONSTRUCTORS.register("weighted")

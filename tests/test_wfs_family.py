@@ -1,7 +1,9 @@
 """The wavefront-sensor family: a test-only sensor runs through the whole package.
 
 The toy below is the whole cost of a new wavefront sensor: one settings dataclass, one
-member class with its optics and signal model, one ``register`` call. Nothing in the
+member class, its optics and signal model (shared with the out-of-tree package of
+``tests/out_of_tree``, which registers the same sensor through an entry point), one
+``register`` call. Nothing in the
 package is edited for it: the plan, the build, the calibration, the polychromatic
 wrapper, the loop and ``soapy_pwfs info`` take it as they take the pyramid.
 
@@ -29,6 +31,10 @@ from soapy_pwfs.loop import Simulation
 from soapy_pwfs.optics.geometry import circular_pupil
 from soapy_pwfs.physics.atmosphere import r0_at_wavelength
 
+# the optics and signals of the out-of-tree package's sensor (importing it registers
+# its own member, oot_phase_contrast, beside this one)
+from tests.out_of_tree.toy_members.wfs import PhaseContrastOptics, PhaseContrastSignals
+
 # --- the toy: settings, optics, signals, member, one registration
 
 
@@ -38,49 +44,6 @@ class PhaseContrastConfig(WFSConfig):
 
     type: str = spec("toy_phase_contrast", "Wavefront sensor type.", "", registry="wfs")
     pixels_across: int = spec(24, "Phase (and detector) pixels across the pupil.", "px", ge=8)
-
-
-class PhaseContrastOptics:
-    """Noiseless images: pupil pixel p re-imaged with (1 + sin(phase - mean)) / 2."""
-
-    def __init__(self, pupil: np.ndarray, wavelengths_nm: tuple[float, ...]) -> None:
-        self.pupil = pupil
-        self._inside = pupil > 0
-        self._rad_per_nm = 2 * np.pi / np.asarray(wavelengths_nm)[:, None, None]
-        self._norm = 2.0 * pupil.sum()
-
-    def intensities(self, opd_nm: np.ndarray) -> np.ndarray:
-        opd = np.asarray(opd_nm, dtype=float)
-        piston = opd[:, self._inside].mean(axis=-1)[:, None, None]
-        phase = (opd - piston)[:, None] * self._rad_per_nm  # (N, band, y, x)
-        return self.pupil**2 * (1.0 + np.sin(phase)) / self._norm
-
-    def intensity(self, opd_nm: np.ndarray) -> np.ndarray:
-        return self.intensities(np.asarray(opd_nm)[None])[0]
-
-
-class PhaseContrastSignals:
-    """S = (I - I_ref) / <I_ref> on the illuminated, working pixels."""
-
-    def __init__(self, valid: np.ndarray) -> None:
-        self.valid = valid
-        self.n_slopes = int(valid.sum())
-        self.reference = np.zeros(self.n_slopes)
-
-    def _normalised(self, frames: np.ndarray) -> np.ndarray:
-        values = np.asarray(frames, dtype=float)[..., self.valid]
-        norm = values.mean(axis=-1, keepdims=True)
-        return np.where(norm > 0, values / np.where(norm > 0, norm, 1.0), 0.0)
-
-    def set_reference(self, frames: np.ndarray) -> None:
-        self.reference = self._normalised(frames)
-
-    def __call__(self, frames: np.ndarray) -> np.ndarray:
-        return self._normalised(frames) - self.reference
-
-    def noise_variance(self, frames: np.ndarray, count_variance: np.ndarray) -> np.ndarray:
-        norm = np.asarray(frames, dtype=float)[..., self.valid].mean(axis=-1, keepdims=True)
-        return np.asarray(count_variance, dtype=float)[..., self.valid] / norm**2
 
 
 @WAVEFRONT_SENSORS.register("toy_phase_contrast")
@@ -133,9 +96,6 @@ class PhaseContrastMember:
             "detector_frame_px": self.n_phase,
         }
         return {"sampling": sampling, "bands": [{} for _ in self.settings.wavelengths_nm]}
-
-    def modulation_points(self) -> None:
-        return None  # no modulation cycle: the photon stream is refused
 
     def sensed_wavelengths_nm(self) -> tuple[float, ...]:
         return tuple(self.settings.wavelengths_nm)

@@ -11,6 +11,7 @@ import numpy as np
 from soapy import confParse
 
 from soapy_pwfs.config.registry import DETECTORS
+from soapy_pwfs.config.schema import SimulationConfig
 from soapy_pwfs.errors import ConfigError
 from soapy_pwfs.soapy_plugin.members import all_member_keys, plugin_key_names, soapy_wfs_types
 
@@ -46,7 +47,9 @@ class PluginKey:
     doc: str
 
 
-#: The plug-in's own keys: the bands, the band scheme, the photometry, the noise seed.
+#: The plug-in's own keys: the bands, the band scheme, the photometry, the noise seed;
+#: their defaults are the schema's where they set one of its keys (``photometry_model``
+#: and ``wavelengths_nm`` are the plug-in's own: Soapy's photometry, Soapy's wavelength).
 #: Each wavefront-sensor and detector type adds its settings' keys
 #: (:func:`plugin_keys`, read from the member by :mod:`~soapy_pwfs.soapy_plugin.members`).
 #: Soapy's own keys that mean the same thing are used as they are: ``wavelength``,
@@ -54,21 +57,53 @@ class PluginKey:
 #: ``pupil_separation``, ``detector``, ``GSMag``, ``throughput``, ``photometric_zp``,
 #: ``wvlBandWidth``, ``photonNoise``, ``eReadNoise``, ``exposureTime``, ``fftwThreads``,
 #: ``fftwFlag``.
+def schema_default(key: str) -> Any:
+    """The schema's default of a soapy_pwfs key (``control.scheme``): the one home of
+    the defaults the plug-in's own keys share."""
+    section, _, name = key.rpartition(".")
+    owner = getattr(SimulationConfig(), section) if section else SimulationConfig()
+    return getattr(owner, name)
+
+
 PLUGIN_KEYS: tuple[PluginKey, ...] = (
     PluginKey("wavelengths_nm", None, "Band centres, nm, increasing; null: [wavelength]."),
-    PluginKey("bandwidths_nm", None, "Band widths for photometry, nm; null: 10 % of centre."),
-    PluginKey("scheme", "combined", "Band scheme: single, summed, combined or weighted."),
-    PluginKey("scheme_band", 0, "Band used by the single scheme (0 = shortest)."),
+    PluginKey(
+        "bandwidths_nm",
+        schema_default("wfs.bandwidths_nm"),
+        "Band widths for photometry, nm; null: 10 % of centre.",
+    ),
+    PluginKey(
+        "scheme",
+        schema_default("control.scheme"),
+        "Band scheme: single, summed, combined or weighted.",
+    ),
+    PluginKey(
+        "scheme_band",
+        schema_default("control.band"),
+        "Band used by the single scheme (0 = shortest).",
+    ),
     PluginKey(
         "photometry_model",
         "soapy",
         "soapy (Soapy's photometric_zp per band, as Soapy's own WFSs count photons), or "
         "soapy_pwfs's equal (the paper), stellar or blackbody.",
     ),
-    PluginKey("reference_band", "V", "Standard band of GSMag for the equal model."),
-    PluginKey("temperature_k", None, "Blackbody temperature, K (blackbody model)."),
-    PluginKey("photons_per_frame", None, "Override: photons per exposure per band."),
-    PluginKey("noise_seed", 1, "Seed of the photon-noise generator."),
+    PluginKey(
+        "reference_band",
+        schema_default("photometry.reference_band"),
+        "Standard band of GSMag for the equal model.",
+    ),
+    PluginKey(
+        "temperature_k",
+        schema_default("photometry.temperature_k"),
+        "Blackbody temperature, K (blackbody model).",
+    ),
+    PluginKey(
+        "photons_per_frame",
+        schema_default("photometry.photons_per_frame"),
+        "Override: photons per exposure per band.",
+    ),
+    PluginKey("noise_seed", schema_default("seed"), "Seed of the photon-noise generator."),
 )
 
 

@@ -95,19 +95,21 @@ def normal_equations_control_matrix(
     truncate_count: int = 0,
     rcond: float | None = None,
     row_weights: np.ndarray | None = None,
-    chunk_rows: int = 4096,
+    chunk_rows: int = 1024,
 ) -> ControlMatrix:
     """:func:`svd_control_matrix` without the SVD's ``(n_slopes, n_modes)`` factor.
 
     The normal matrix ``N = (W H)^T (W H)`` is summed over blocks of ``chunk_rows`` slope
     rows, and its eigen-decomposition ``N = V S^2 V^T`` gives the right singular vectors
     and the singular values of ``W H``; the control matrix is then
-    ``V S^-2 V^T H^T W^2`` over the kept values (the same truncation rules). Memory: the
-    ``(n_modes, n_modes)`` normal matrix and the control matrix, never a second copy of
-    the interaction matrix. Exact in exact arithmetic; in float64 its relative error
-    against the SVD grows as ``kappa^2 eps`` with the kept condition number ``kappa``
-    (1e-12 at ``kappa = 100``: ``tests/test_control.py``), so keep ``kappa`` below
-    about 1e5 or use the SVD.
+    ``V S^-2 V^T H^T W^2`` over the kept values (the same truncation rules), made block by
+    block in a second pass. Memory: two ``(n_modes, n_modes)`` matrices and the control
+    matrix, never a second copy of the interaction matrix (the SVD holds ``U``, as large
+    as it); ``interaction`` may be a memory map. Exact in exact arithmetic; in float64
+    its relative error against the SVD grows as ``kappa^2 eps`` with the kept condition
+    number ``kappa`` (1e-12 at ``kappa = 100``: ``tests/test_control.py``; 2e-14 on the
+    shipped 8 m matrices, ``kappa`` 6-12), so keep ``kappa`` below about 1e5 or use the
+    SVD.
 
     Parameters
     ----------
@@ -125,13 +127,13 @@ def normal_equations_control_matrix(
     if rcond is not None and not 0.0 <= rcond < 1.0:
         raise ParameterError("svd_rcond", f"must be in [0, 1) (got {rcond})")
     w = np.ones(n_slopes) if row_weights is None else np.asarray(row_weights, dtype=float)
+    blocks = [
+        slice(a, min(a + int(chunk_rows), n_slopes)) for a in range(0, n_slopes, int(chunk_rows))
+    ]
     normal = np.zeros((n_modes, n_modes))
-    projected = np.empty((n_modes, n_slopes))  # H^T W^2
-    for start in range(0, n_slopes, int(chunk_rows)):
-        rows = slice(start, min(start + int(chunk_rows), n_slopes))
+    for rows in blocks:  # first pass: N = (W H)^T (W H)
         block = np.asarray(im[rows], dtype=float) * w[rows, None]
         normal += block.T @ block
-        projected[:, rows] = block.T * w[None, rows]
     eigenvalues, v = np.linalg.eigh(normal)
     order = np.argsort(eigenvalues)[::-1]  # descending, as singular values
     eigenvalues, v = np.clip(eigenvalues[order], 0.0, None), v[:, order]
@@ -143,7 +145,11 @@ def normal_equations_control_matrix(
         keep &= s >= rcond * s[0]
     inv = np.where(keep & (eigenvalues > 0), 1.0 / np.where(eigenvalues > 0, eigenvalues, 1.0), 0.0)
     kept = v[:, inv > 0]
-    matrix = (kept * inv[inv > 0][None, :]) @ (kept.T @ projected)
+    inverse_normal = (kept * inv[inv > 0][None, :]) @ kept.T  # V S^-2 V^T, kept values
+    matrix = np.empty((n_modes, n_slopes))
+    for rows in blocks:  # second pass: C = V S^-2 V^T H^T W^2, block by block
+        block = np.asarray(im[rows], dtype=float) * (w[rows] ** 2)[:, None]
+        matrix[:, rows] = inverse_normal @ block.T
     removed_weight = np.sum(v[:, ~keep] ** 2, axis=1)  # per KL mode
     removed = tuple(int(i) for i in np.flatnonzero(removed_weight > 0.5))
     return ControlMatrix(matrix, s, int((~keep).sum()), removed)

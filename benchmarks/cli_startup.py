@@ -32,7 +32,11 @@ RUNNER = (
 
 
 def command(tree: Path, *args: str) -> list[str]:
-    """The command line that runs ``soapy_pwfs ARGS`` from checkout ``tree``."""
+    """The command line that runs ``soapy_pwfs ARGS`` from checkout ``tree``: this one as
+    installed (``python -m soapy_pwfs``, what a user runs), another from its source tree
+    (it needs ``soapy_pwfs/_conf`` there: a link to its ``conf/``)."""
+    if tree == HERE:
+        return [sys.executable, "-m", "soapy_pwfs", *args]
     return [sys.executable, "-c", RUNNER, str(tree), *args]
 
 
@@ -40,7 +44,7 @@ def seconds(cmd: list[str], env: dict) -> float:
     t0 = time.perf_counter()
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd="/")
     if done.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd[3:])} failed: {done.stderr[-500:]}")
+        raise SystemExit(f"{' '.join(cmd[2:])} failed: {done.stderr[-500:]}")
     return time.perf_counter() - t0
 
 
@@ -71,8 +75,9 @@ def main() -> None:
     before = Path(args.before).resolve()
     with tempfile.TemporaryDirectory() as scratch:
         env = dict(os.environ, SOAPY_PWFS_CACHE=scratch)
-        run = ["run", str(HERE / "conf" / "pwfs_1700.yaml"), "--frames", "5", "--no-figures",
-               "--set", "numerics.fft_planner=estimate", "--out", str(Path(scratch) / "run")]  # fmt: skip
+        config = str(HERE / "conf" / "pwfs_1700.yaml")
+        run = ["run", config, "--frames", "5", "--no-figures", "--out", str(Path(scratch) / "r")]
+        run += ["--set", "numerics.fft_planner=estimate"]
         result = {
             "machine": f"{os.cpu_count()} cores, {sys.platform}",
             "help": pair(before, HERE, ["--help"], env, args.repeats),

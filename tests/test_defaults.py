@@ -99,6 +99,7 @@ FEEDS = [
     ("control.svd_rcond", svd_control_matrix, "rcond", _identity),
     ("control.svd_truncate_count", SVDReconstructor, "truncate_count", _identity),
     ("control.svd_rcond", SVDReconstructor, "rcond", _identity),
+    ("control.inverse", SVDReconstructor, "inverse", _identity),
     (
         "control.optical_gain_time_constant_frames",
         BandOpticalGainEstimator,

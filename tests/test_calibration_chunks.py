@@ -138,4 +138,5 @@ def test_a_stopped_process_calibration_stops_its_workers(monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         calibration_tasks._run_tasks("processes", None, [(0, 1), (1, 2), (2, 3)], None, store)
     assert time.monotonic() - start < 60
+    # reaped at once (a worker that ignored SIGTERM was killed), none left computing
     assert multiprocessing.active_children() == []

@@ -131,6 +131,10 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
         process.terminate()
     for process in processes:
         process.join(timeout=5)
+    for process in processes:  # still starting up, or deaf to SIGTERM: SIGKILL
+        if process.is_alive():
+            process.kill()
+            process.join(timeout=5)
     pool.shutdown(wait=False, cancel_futures=True)
 
 

@@ -18,7 +18,6 @@ from soapy_pwfs.assembly.build import build, calibration_inputs
 from soapy_pwfs.config import dump_config
 from soapy_pwfs.config.docs import configuration_markdown
 from soapy_pwfs.config.schema import DetectorConfig, spec
-from soapy_pwfs.control.reconstructor import ControlMatrix
 from soapy_pwfs.detectors.ccd import CCDDetector
 from soapy_pwfs.detectors.mkid import MKIDDetector
 from soapy_pwfs.errors import ConfigError
@@ -41,6 +40,9 @@ from soapy_pwfs.families.reconstructors import (
 from soapy_pwfs.families.schemes import PAPER_SCHEMES, control_scheme, make_scheme
 from soapy_pwfs.loop import Simulation
 from tests.helpers import small
+from tests.out_of_tree.toy_members.reconstructor import (
+    TikhonovReconstructor as OutOfTreeTikhonov,
+)
 
 TINY = small(
     wfs={"detector_pupil_px": 8, "modulation_arcsec": 0.3},
@@ -123,27 +125,12 @@ class GainMember:
         return {"gain_e_per_photon": self.settings.gain_e_per_photon}
 
 
-# --- a test-only reconstructor: Tikhonov-regularised least squares
+# --- a test-only reconstructor: Tikhonov-regularised least squares (the out-of-tree
+# package's, registered here under a name of its own)
 
 
-@dataclass(frozen=True)
-class TikhonovReconstructor:
+class TikhonovReconstructor(OutOfTreeTikhonov):
     """``(H^T H + alpha s_max^2 I)^-1 H^T``."""
-
-    alpha: float = 1e-2
-    noise_weighted: ClassVar[bool] = False
-    least_squares: ClassVar[bool] = False
-    type_name: ClassVar[str]
-
-    @classmethod
-    def from_config(cls, config) -> TikhonovReconstructor:
-        return cls()
-
-    def control_matrix(self, interaction, noise_variance, mode_variance_nm2) -> ControlMatrix:
-        h = np.asarray(interaction, dtype=float)
-        s = np.linalg.svd(h, compute_uv=False)
-        normal = h.T @ h + self.alpha * s[0] ** 2 * np.eye(h.shape[1])
-        return ControlMatrix(np.linalg.solve(normal, h.T), s, 0, ())
 
 
 @pytest.fixture

@@ -128,3 +128,14 @@ def test_without_a_target_the_run_is_what_it_was():
     assert a == b
     c = fingerprint_dict(config_from_dict(small(loop={**frames, "strehl_precision": 0.01})))
     assert c != a
+
+
+def test_the_default_batch_is_the_turbulences_crossing_time():
+    """D / the fastest layer's wind speed, in frames: 8 m at 10 m/s and 1 kHz is 800
+    (batches much shorter than that underestimate the error: docs/precision.md)."""
+    from soapy_pwfs.loop.precision import crossing_frames
+
+    assert crossing_frames(8.0, [10.0], 1000.0) == 800
+    assert crossing_frames(8.0, [5.0, 20.0], 1000.0) == 400  # the fastest layer
+    assert crossing_frames(39.0, [10.0], 500.0) == 1950
+    assert crossing_frames(8.0, [0.0], 1000.0) == 100  # still air: no crossing

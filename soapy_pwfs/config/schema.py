@@ -280,10 +280,11 @@ class LoopConfig:
         lt=1,
         since=5,
     )
-    precision_batch_frames: int = spec(
-        50,
-        "Frames per batch of that error: longer than the turbulence's correlation time "
-        "(about D / wind speed); at least 10 batches before a stop.",
+    precision_batch_frames: int | None = spec(
+        None,
+        "Frames per batch of that error; null: the turbulence's crossing time D / (the "
+        "fastest layer's wind speed) in frames (shorter batches underestimate the error: "
+        "docs/precision.md); at least 10 batches before a stop.",
         "frames",
         ge=1,
         since=5,

@@ -102,6 +102,17 @@ def paired_standard_error(a: Sequence[float], b: Sequence[float]) -> BatchError:
     return batch_means_error(x[:n] - y[:n])
 
 
+def crossing_frames(
+    diameter_m: float, wind_speeds_m_s: Sequence[float], frame_rate_hz: float
+) -> int:
+    """Frames the fastest layer takes to cross the pupil (``D / v``): the default batch
+    length (100 frames for still air)."""
+    fastest = max((float(v) for v in wind_speeds_m_s), default=0.0)
+    if fastest <= 0.0:
+        return 100
+    return max(1, math.ceil(diameter_m / fastest * frame_rate_hz))
+
+
 class StrehlPrecision:
     """The stopping rule of one run: each batch's long-exposure Strehl from the science
     camera's running sum, and whether their error has reached the target.

@@ -17,7 +17,7 @@ from soapy_pwfs.loop.engine import run_loop
 from soapy_pwfs.loop.gain_control import ModalGainControl, OpticalGainProbe
 from soapy_pwfs.loop.modal_telemetry import ModalTelemetry
 from soapy_pwfs.loop.photon_stream import PhotonStreamSource
-from soapy_pwfs.loop.precision import StrehlPrecision
+from soapy_pwfs.loop.precision import StrehlPrecision, crossing_frames
 from soapy_pwfs.loop.reconstruction import Reconstruction
 from soapy_pwfs.loop.sources import FrameModelSource, FrameSource
 from soapy_pwfs.runtime.telemetry import LoopResult
@@ -123,11 +123,13 @@ class Simulation:
         )
         precision = None
         if cfg.loop.strehl_precision > 0:
+            batch = cfg.loop.precision_batch_frames or crossing_frames(
+                cfg.telescope.diameter_m,
+                [layer.wind_speed_m_s for layer in cfg.atmosphere.layers],
+                cfg.loop.frame_rate_hz,
+            )
             precision = StrehlPrecision(
-                c.science,
-                cfg.loop.burn_in_frames,
-                cfg.loop.precision_batch_frames,
-                cfg.loop.strehl_precision,
+                c.science, cfg.loop.burn_in_frames, batch, cfg.loop.strehl_precision
             )
         result = run_loop(
             c,

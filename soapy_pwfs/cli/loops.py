@@ -44,8 +44,11 @@ def _fmt(value, spec: str) -> str:
 
 def cmd_run(args) -> int:
     """Build, run and write a run folder."""
+    # Everything the run needs is imported here, before the run folder is locked: a
+    # Ctrl-C or SIGTERM during the set-up then never lands inside a module's import.
     from soapy_pwfs.interfaces.info import derived_quantities
     from soapy_pwfs.interfaces.outputs import check_run_folder, run_folder_bytes, run_folder_lock
+    from soapy_pwfs.loop import Simulation  # noqa: F401 (imported for _run_and_write)
 
     plan = load_plan_of(args)
     config = plan.config
@@ -61,7 +64,7 @@ def cmd_run(args) -> int:
 
 def _run_and_write(args, plan, derived: dict, out: Path) -> int:
     """The body of ``run`` once its outputs are checked and locked."""
-    from soapy_pwfs.interfaces.outputs import write_run
+    from soapy_pwfs.interfaces.outputs import write_run  # loaded by cmd_run already
     from soapy_pwfs.loop import Simulation
 
     config = plan.config
